@@ -14,8 +14,14 @@ kinds of client:
   ... ``{socket}`` values) and ``client_env()`` (the shim's environment plus the
   ``SONARHIL_*`` variables) are what the program gets.
 
-``close()`` (or leaving the ``with``) stops the shim server, the ptys, the rig, the clock
-and then the trace, in that order.
+``scenario`` (a `emulators.world.scenario.Scenario`, default None: the bench's fixed target
+and a still robot): the devices sense that scenario's world instead, and a `TimedTour`
+(emulators/session.py) drives the robot through its stops in real time, ``dwell_ns`` at each
+(docs/conform.md): the SRF02 sees its walls along the Tic's shaft, the CMPS03 turns with the
+robot, the ADNS-3080 sees the floor move; the world's truth goes into the trace.
+
+``close()`` (or leaving the ``with``) stops the tour, the shim server, the ptys, the rig, the
+clock and then the trace, in that order.
 """
 
 from __future__ import annotations
@@ -28,8 +34,11 @@ from emulators.bench import Bench
 from emulators.clock import RealClock
 from emulators.ports.pty_bridge import PtyBridge
 from emulators.ports.shim_server import ShimServer, build_library, bus_number, serve_shim, server_for_rig
-from emulators.rig import Rig
+from emulators.rig import Rig, build_rig
+from emulators.session import DEFAULT_DWELL_NS, TimedTour, world_sources
 from emulators.trace import Trace
+from emulators.world.scenario import Scenario
+from emulators.world.world import World
 
 PLACEHOLDERS = ("srf02_tty", "tic_tty", "i2c_bus", "i2c_dev", "spi_dev", "socket")
 
@@ -59,6 +68,19 @@ def share_shim_env(endpoints: list[dict[str, Any]]) -> None:
             desc["env"] = env
 
 
+def build_world_rig(bench: Bench, clock: Any, world: World | None) -> Rig:
+    """The bench's rig; with a world, its devices sense that world (`world_sources`)
+    instead of the bench's fixed target, still heading and still floor."""
+    if world is None:
+        return bench.build_rig(clock)
+    rig = build_rig(
+        clock, None, target_cm=bench.target_cm, seed=bench.seed, sources=world_sources(world), options=bench.options
+    )
+    if bench.bus_hz is not None and rig.i2c_bus is not None:
+        rig.i2c_bus.bus_hz = bench.bus_hz
+    return rig
+
+
 class ServedRig:
     """See the module docstring. ``trace_path`` None: no trace file; ``keep``: whether the
     trace also keeps its events in memory (off by default: `serve` and `exec` run for as long
@@ -72,8 +94,12 @@ class ServedRig:
         trace_path: str | Path | None = None,
         keep: bool = False,
         client: bool = False,
+        scenario: Scenario | None = None,
+        dwell_ns: int = DEFAULT_DWELL_NS,
     ) -> None:
         self.bench = bench
+        self.world = World.from_scenario(scenario, bench.seed) if scenario is not None else None
+        self.tour: TimedTour | None = None
         if client:
             build_library()  # a program run under the shim needs it: fail before starting anything
         self._closers: list[Callable[[], None]] = []
@@ -81,13 +107,17 @@ class ServedRig:
         self.server: ShimServer | None = None
         self.clock = RealClock()
         try:
-            self.rig = bench.build_rig(self.clock)  # RigError names a bad value
+            self.rig = build_world_rig(bench, self.clock, self.world)  # RigError names a bad value
         except BaseException:
             self.clock.close()
             raise
+        if scenario is not None:
+            header = {**header, "world": {"scenario": scenario.name, "tour": "timer", "dwell_ns": dwell_ns}}
         self.trace = Trace(trace_path, rig={**header, **self.rig.description}, seed=bench.seed, keep=keep)
         self.rig.attach_trace(self.trace)
         try:
+            if self.world is not None:
+                self.tour = TimedTour(self.world, self.clock, self.trace, dwell_ns=dwell_ns).start(0)
             self._serve(client)
         except BaseException:
             self.close()
@@ -135,6 +165,8 @@ class ServedRig:
         return env
 
     def close(self) -> None:
+        if self.tour is not None:
+            self.tour.close()
         closers, self._closers = self._closers, []
         for close in reversed(closers):
             close()

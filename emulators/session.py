@@ -154,13 +154,12 @@ class MissionSession:
         self.seed = self.world.seed
         self.realtime = realtime
         self.clock = RealClock() if realtime else VirtualClock()
-        sources = {
-            "range_factory": self.world.range_source,
-            "heading": self.world.heading_source(),
-            "motion": self.world.motion_source(),
-        }
         self.rig = build_rig(
-            self.clock, None, seed=self.seed, sources=sources, options={"tic": True, "cmps03": True, "adns3080": True}
+            self.clock,
+            None,
+            seed=self.seed,
+            sources=world_sources(self.world),
+            options={"tic": True, "cmps03": True, "adns3080": True},
         )
         self.trace = Trace(trace_path, rig={**(header or {}), **self.rig.description}, seed=self.seed, keep=False)
         self.rig.attach_trace(self.trace)
@@ -202,3 +201,78 @@ def robot_mounts(scenario: Scenario) -> dict[str, tuple[float, float, float]]:
     and yaw, robot frame."""
     sm, mm = scenario.sonar_mount, scenario.mouse_mount
     return {"sonar": (sm.x_cm, sm.y_cm, sm.zero_deg), "mouse": (mm.x_cm, mm.y_cm, mm.angle_deg)}
+
+
+DEFAULT_DWELL_NS = 2_000_000_000  # how long a timed tour stands at each stop (sonarhil exec/serve/conform --scenario)
+
+
+class _StillShaft:
+    """The sonar's shaft when no Tic turns it (a bench without the Tic): always at 0°."""
+
+    def shaft_angle_deg(self, t_ns: int) -> float:
+        return 0.0
+
+
+def world_sources(world: World) -> dict[str, Any]:
+    """The rig's ``sources`` for a world: the SRF02 pings along the Tic's shaft (a still
+    shaft without a Tic), the CMPS03 reads the robot's bearing, the ADNS-3080 its floor."""
+    return {
+        "range_factory": lambda shaft: world.range_source(shaft if shaft is not None else _StillShaft()),
+        "heading": world.heading_source(),
+        "motion": world.motion_source(),
+    }
+
+
+class TimedTour:
+    """The robot's drive for a program that does not drive it (`sonarhil exec`, `serve`,
+    `conform` with ``--scenario``): the world stands at each stop for ``dwell_ns``, then
+    moves on to the next by the scenario's move rule (turn, drive, turn) at the robot's
+    speed, until the last stop, where it stays. The Tic's shaft is the program's own (its
+    commands turn the sonar); the tour only moves the robot.
+
+    Truth in the trace, at the time each happens: ``truth`` on port ``world`` at every
+    arrival (``stop``, ``pose`` [x, y, heading], ``bearing``: the compass's true magnetic
+    bearing) and on port ``drive`` at every departure (``move``: the stop it leaves,
+    ``pose``, ``arrive_ns``). Callbacks run on the clock's thread (`Clock.call_at`)."""
+
+    def __init__(self, world: World, clock: Any, trace: Trace | None, *, dwell_ns: int = DEFAULT_DWELL_NS) -> None:
+        if isinstance(dwell_ns, bool) or not isinstance(dwell_ns, int) or dwell_ns < 0:
+            raise ValueError(f"dwell_ns must be an integer >= 0, got {dwell_ns!r}")
+        self.world, self.clock, self.trace, self.dwell_ns = world, clock, trace, dwell_ns
+        self._handle: Any = None
+        self._closed = False
+
+    def _truth(self, t_ns: int, port: str, **fields: Any) -> None:
+        if self.trace is not None:
+            p = self.world.true_pose(t_ns)
+            pose = [round(p.x_cm, 3), round(p.y_cm, 3), round(p.heading_deg, 3)]
+            self.trace.emit(t_ns, port, "truth", pose=pose, **fields)
+
+    def start(self, t_ns: int | None = None) -> TimedTour:
+        t = self.clock.now_ns() if t_ns is None else int(t_ns)
+        self._arrived(t)
+        return self
+
+    def _arrived(self, t_ns: int) -> None:
+        if self._closed:
+            return
+        stop = self.world.stop_index
+        bearing = round(self.world.bearing_for_heading(self.world.true_pose(t_ns).heading_deg), 3)
+        self._truth(t_ns, "world", stop=stop, bearing=bearing)
+        if stop < len(self.world.stops) - 1:
+            leave = t_ns + self.dwell_ns
+            self._handle = self.clock.call_at(leave, lambda: self._leave(leave))
+
+    def _leave(self, t_ns: int) -> None:
+        if self._closed:
+            return
+        stop = self.world.stop_index
+        arrive = self.world.start_move(t_ns)
+        self._truth(t_ns, "drive", move=stop, arrive_ns=arrive)
+        self._handle = self.clock.call_at(arrive, lambda: self._arrived(arrive))
+
+    def close(self) -> None:
+        self._closed = True
+        if self._handle is not None:
+            self.clock.cancel(self._handle)
+            self._handle = None

@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     "serve": "serve",
     "exec": "execute",
     "check": "check",
+    "conform": "conform",
     "golden": "golden",
 }
 

@@ -18,8 +18,8 @@ import signal
 import sys
 import threading
 
-from emulators.bench import load_bench, resolve
 from emulators.served import ServedRig
+from sonarhil.execute import WORLD_HELP, add_world_option, bench_and_world
 from sonarhil.options import BENCH_HELP, HelpFormatter, add_rig_options
 
 DESCRIPTION = """\
@@ -43,6 +43,7 @@ examples:
   sonarhil serve                                 the default rig, no trace
   sonarhil serve --trace run.jsonl --seed 3      record every byte; then: sonarhil check run.jsonl
   sonarhil serve --bench bench.toml --target-cm 42.5
+  sonarhil serve --scenario paper-fig3 --trace run.jsonl   a moving robot in the paper's room
 
 a bench.toml that puts one SRF02 on the I2C bus at 0xE0 and drops 5% of the Tic's reply bytes:
   [srf02]
@@ -56,20 +57,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "serve",
         help="serve the emulated devices on ptys, /dev/i2c-N and spidev for your programs, until Ctrl-C",
-        description=DESCRIPTION + BENCH_HELP,
+        description=DESCRIPTION + WORLD_HELP + "\n" + BENCH_HELP,
         epilog=EPILOG,
         formatter_class=HelpFormatter,
     )
     add_rig_options(parser)
+    add_world_option(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    bench = resolve(load_bench(args.bench) if args.bench else {}, seed=args.seed, target_cm=args.target_cm)
+    bench, scenario = bench_and_world(args)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with ServedRig(bench, {"command": "serve"}, trace_path=args.trace) as served:
+        with ServedRig(bench, {"command": "serve"}, trace_path=args.trace, scenario=scenario) as served:
             for desc in served.endpoints:
                 print(json.dumps(desc), flush=True)
             print(json.dumps({"ready": True}), flush=True)

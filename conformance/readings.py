@@ -1,0 +1,506 @@
+"""Readings against the devices: what a program believes, judged by what the device presented.
+
+A program under test (the DUT) may print its readings on stdout as JSON lines
+(docs/conform.md, "Readings")::
+
+    {"device": "srf02", "value": 123, "unit": "cm"}
+    {"device": "cmps03", "value": 271.5, "unit": "deg"}
+    {"device": "adns3080", "quantity": "dx", "value": -3}
+    {"device": "tic", "value": 400}
+
+`presented_values(events)` reads from a trace what each device put on the wire: the SRF02's
+2-byte results (serial send-backs and 0x5E replies, I2C reads of registers 2-3) in the unit its
+last ranging command chose (docs/devices/srf02.md SRF02-RES-1, SRF02-CMD-1, SRF02-CMD-2,
+SRF02-CMD-5), the CMPS03's bearing byte and word (CMPS03-REG-2, CMPS03-REG-3), the ADNS-3080's
+Delta_X / Delta_Y (ADNS-MOT-2, ADNS-MOT-5), the Tic's current position (TIC-VAR-1, TIC-I2C-1).
+Where an injected fault changed a reply, the value before the fault is used (a serial fault's
+``reply``, an I2C ``corrupt``'s flipped bit undone; a read a ``busy`` fault answered presents
+nothing). It reads only `protocol` and trace events, so it judges a capture of real hardware
+the same way.
+
+`check_readings(events, readings)` compares each reading with the device's latest value at the
+line's time, within the unit's resolution, and returns `ReadingFinding`s (rule
+``readings-match-device``): a wrong value (with a hint when it is the bytes swapped or the
+number in another unit), a stale value (one the device presented before), a reading of a
+device nothing read yet, and lines that look like readings but break the schema.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from protocol import adns3080 as adns
+from protocol import cmps03, srf02, tic
+
+RULE = "readings-match-device"
+Event = dict[str, Any]
+
+DEVICES = {"srf02": ("range",), "cmps03": ("bearing",), "adns3080": ("dx", "dy"), "tic": ("position",)}
+# unit names a line may use -> the canonical unit
+UNITS = {
+    "srf02": {"cm": srf02.CM, "inch": srf02.INCH, "inches": srf02.INCH, "in": srf02.INCH, "us": srf02.US},
+    "cmps03": {"deg": "deg", "degrees": "deg", "raw": "raw"},
+    "adns3080": {"counts": "counts"},
+    "tic": {"steps": "steps", "microsteps": "steps"},
+}
+DEFAULT_UNIT = {"adns3080": "counts", "tic": "steps"}
+US_PER_UNIT = {srf02.INCH: srf02.US_PER_INCH, srf02.CM: srf02.US_PER_CM, srf02.US: 1}  # SRF02-DEC-1
+FACTS = {"srf02": "SRF02-RES-1", "cmps03": "CMPS03-REG-3", "adns3080": "ADNS-MOT-2", "tic": "TIC-VAR-1"}
+FIX = (
+    "print what the device presented: decode the bytes as the fact says (byte order, sign, unit of "
+    "the command you sent) and print a reading only after the read that produced it"
+)
+DEFAULT_LAG_NS = 20_000_000  # a line may report a value read up to this long before it was seen
+TIC_I2C_ADDRESS = 14
+CMPS03_ADDRESS = 0x60
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One reading line of the DUT: ``t_ns`` when it was seen (the rig's clock)."""
+
+    t_ns: int
+    lineno: int
+    text: str
+    device: str
+    quantity: str
+    value: float | None  # None: the DUT says "no echo" (JSON null)
+    unit: str
+    address: int | None = None
+    port: str | None = None
+
+
+@dataclass(frozen=True)
+class Presented:
+    """A value a device put on the wire: ``values`` by kind (``range``; the CMPS03's
+    ``byte`` and ``word``; ``dx``/``dy``; ``position``), ``unit`` for the SRF02's range."""
+
+    t_ns: int
+    port: str
+    device: str
+    address: int | None
+    quantity: str
+    values: dict[str, int]
+    unit: str = ""
+    data: bytes = b""
+
+
+@dataclass(frozen=True)
+class ReadingFinding:
+    """A finding of this check, shaped as the rules' findings (``as_dict`` keys)."""
+
+    t_ns: int
+    port: str
+    message: str
+    severity: str = "error"
+    fact: str = ""
+    evidence: dict[str, Any] = field(default_factory=dict)
+    rule: str = RULE
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "rule": self.rule,
+            "severity": self.severity,
+            "message": self.message,
+            "t_ns": self.t_ns,
+            "port": self.port,
+            "fact": self.fact,
+            "facts": [self.fact] if self.fact else [],
+            "evidence": self.evidence,
+        }
+
+
+# --------------------------------------------------------------------------- the DUT's lines
+
+
+class ReadingError(ValueError):
+    """A line that names a device but is not a valid reading."""
+
+
+def parse_reading(text: str, t_ns: int, lineno: int = 0) -> Reading | None:
+    """The reading on one stdout line; None for a line that is not a reading (not a JSON
+    object with ``device``); `ReadingError` for one that names a device but breaks the schema."""
+    stripped = text.strip()
+    if not stripped.startswith("{"):
+        return None
+    try:
+        obj = json.loads(stripped)
+    except (ValueError, RecursionError):
+        return None
+    if not isinstance(obj, dict) or "device" not in obj:
+        return None
+    device = obj["device"]
+    if device not in DEVICES:
+        raise ReadingError(f"device must be one of {', '.join(DEVICES)}, got {json.dumps(device)[:40]}")
+    quantities = DEVICES[device]
+    quantity = obj.get("quantity", quantities[0] if len(quantities) == 1 else None)
+    if quantity not in quantities:
+        raise ReadingError(f"{device}: quantity must be one of {', '.join(quantities)}, got {json.dumps(quantity)}")
+    value = obj.get("value", "missing")
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if value is not None and not (number and math.isfinite(value)):
+        raise ReadingError(f"{device}: value must be a finite number (or null: no echo), got {json.dumps(value)[:40]}")
+    unit_name = obj.get("unit", DEFAULT_UNIT.get(device))
+    if unit_name not in UNITS[device]:
+        raise ReadingError(f"{device}: unit must be one of {', '.join(UNITS[device])}, got {json.dumps(unit_name)}")
+    address, port = obj.get("address"), obj.get("port")
+    if address is not None and (isinstance(address, bool) or not isinstance(address, int)):
+        raise ReadingError(f"{device}: address must be an integer, got {json.dumps(address)[:40]}")
+    if port is not None and not isinstance(port, str):
+        raise ReadingError(f"{device}: port must be a string, got {json.dumps(port)[:40]}")
+    return Reading(int(t_ns), lineno, stripped, device, quantity, value, UNITS[device][unit_name], address, port)
+
+
+# --------------------------------------------------------------------------- the wire
+
+
+class _Replies:
+    """Serial replies by expectation: each expected reply takes its length of the device's
+    bytes, in order; an injected fault's ``reply`` stands for the bytes it changed."""
+
+    def __init__(self) -> None:
+        self.expected: list[tuple[int, Any]] = []  # (length, tag)
+        self.buf = bytearray()
+        self.original: bytes | None = None
+        self.first_t: int | None = None
+
+    def feed(self, t_ns: int, data: bytes) -> Iterator[tuple[int, Any, bytes]]:
+        if self.original is not None:
+            data, self.original = self.original, None
+        if self.first_t is None:
+            self.first_t = t_ns
+        self.buf += data
+        while self.expected and len(self.buf) >= self.expected[0][0]:
+            n, tag = self.expected.pop(0)
+            reply, self.buf[:] = bytes(self.buf[:n]), self.buf[n:]
+            yield (t_ns if self.first_t is None else self.first_t), tag, reply
+            self.first_t = t_ns if self.buf else None
+        if not self.expected:
+            self.buf.clear()
+            self.first_t = None
+
+
+def _srf02_serial(events: Sequence[Event], port: str) -> Iterator[Presented]:
+    parser, replies = srf02.SerialCommandParser(), _Replies()
+    unit: dict[int, str] = {}
+    for ev in events:
+        if ev["port"] != port:
+            continue
+        if ev["kind"] == "fault" and ev.get("injected") and "reply" in ev:
+            replies.original = bytes.fromhex(ev["reply"])
+        if ev["kind"] != "serial":
+            continue
+        data = bytes.fromhex(ev["data"])
+        if ev["dir"] == "host>dev":
+            for addr, cmd in parser.feed(data):
+                ranging = srf02.RANGING.get(cmd)
+                if ranging is not None:
+                    unit[addr] = ranging.unit
+                    if ranging.auto:
+                        replies.expected.append((2, ("range", addr)))
+                elif cmd == srf02.GET_RANGE:
+                    replies.expected.append((2, ("range", addr)))
+                elif cmd == srf02.GET_MINIMUM:
+                    replies.expected.append((2, ("minimum", addr)))
+                elif cmd == srf02.GET_VERSION:
+                    replies.expected.append((1, ("version", addr)))
+            continue
+        for t, (what, addr), reply in replies.feed(ev["t_ns"], data):
+            if what == "range" and addr in unit:
+                value = srf02.decode_result(reply)
+                yield Presented(t, port, "srf02", addr, "range", {"range": value}, unit[addr], reply)
+
+
+def _tic_serial(events: Sequence[Event], port: str) -> Iterator[Presented]:
+    parser, replies = tic.SerialCommandParser(), _Replies()
+    for ev in events:
+        if ev["port"] != port:
+            continue
+        if ev["kind"] == "fault" and ev.get("injected") and "reply" in ev:
+            replies.original = bytes.fromhex(ev["reply"])
+        if ev["kind"] != "serial":
+            continue
+        data = bytes.fromhex(ev["data"])
+        if ev["dir"] == "host>dev":
+            for cmd in parser.feed(data):
+                if isinstance(cmd, tic.Command) and isinstance(cmd.value, tuple):
+                    offset, length = cmd.value
+                    kind = "var" if cmd.cmd in (tic.GET_VARIABLE, tic.GET_VARIABLE_AND_CLEAR_ERRORS) else "setting"
+                    replies.expected.append((length, (kind, offset)))
+            continue
+        for t, (kind, offset), block in replies.feed(ev["t_ns"], data):
+            p = _tic_position(t, port, offset, block) if kind == "var" else None
+            if p is not None:
+                yield p
+
+
+def _tic_position(t_ns: int, port: str, offset: int, block: bytes) -> Presented | None:
+    """The current position (i32, little-endian, TIC-VAR-1) in a block of variables from ``offset``."""
+    at = tic.Var.CURRENT_POSITION - offset
+    if at < 0 or at + 4 > len(block):
+        return None
+    raw = block[at : at + 4]
+    value = int.from_bytes(raw, "little", signed=True)
+    return Presented(t_ns, port, "tic", None, "position", {"position": value}, "steps", raw)
+
+
+class _I2CRegisters:
+    """Per 7-bit address: the register pointer (kept across transactions) and the Tic's
+    pending variable offset; yields what each read message presented."""
+
+    def __init__(self) -> None:
+        self.pointer: dict[int, int] = {}
+        self.tic_offset: int | None = None
+        self.unit: dict[int, str] = {}
+
+    def write(self, addr: int, data: bytes) -> None:
+        if not data:
+            return
+        if addr == TIC_I2C_ADDRESS:
+            is_read = data[0] in (tic.GET_VARIABLE, tic.GET_VARIABLE_AND_CLEAR_ERRORS)
+            self.tic_offset = data[1] if is_read and len(data) > 1 else None
+            return
+        self.pointer[addr] = data[0] + len(data) - 1
+        if addr in srf02.I2C_ADDRESSES7 and data[0] == srf02.REG_COMMAND and len(data) > 1:
+            ranging = srf02.RANGING.get(data[1])
+            if ranging is not None:
+                self.unit[addr] = ranging.unit
+
+    def read(self, t_ns: int, port: str, addr: int, data: bytes) -> Presented | None:
+        if addr == TIC_I2C_ADDRESS:
+            offset, self.tic_offset = self.tic_offset, None
+            return None if offset is None else _tic_position(t_ns, port, offset, data)
+        start = self.pointer.get(addr, 0)
+        self.pointer[addr] = start + len(data)
+        regs = {start + i: b for i, b in enumerate(data)}
+        if addr == CMPS03_ADDRESS:
+            values = {}
+            if cmps03.REG_BEARING_BYTE in regs:
+                values["byte"] = regs[cmps03.REG_BEARING_BYTE]
+            if cmps03.REG_BEARING_HIGH in regs and cmps03.REG_BEARING_LOW in regs:
+                values["word"] = regs[cmps03.REG_BEARING_HIGH] << 8 | regs[cmps03.REG_BEARING_LOW]
+            return Presented(t_ns, port, "cmps03", None, "bearing", values, "", data) if values else None
+        if addr in srf02.I2C_ADDRESSES7 and srf02.REG_RANGE_HIGH in regs and srf02.REG_RANGE_LOW in regs:
+            value = regs[srf02.REG_RANGE_HIGH] << 8 | regs[srf02.REG_RANGE_LOW]
+            address8 = srf02.address7_to_8(addr)
+            unit = self.unit.get(addr, "")
+            return Presented(t_ns, port, "srf02", address8, "range", {"range": value}, unit, data) if unit else None
+        return None
+
+
+def _i2c(events: Sequence[Event]) -> Iterator[Presented]:
+    regs = _I2CRegisters()
+    held: list[tuple[Event, list[bytearray]]] = []  # the last transaction per port, until its faults are in
+
+    def flush(port: str, busy: bool = False) -> Iterator[Presented]:
+        for ev, reads in [h for h in held if h[0]["port"] == port]:
+            held.remove((ev, reads))
+            if busy:
+                continue
+            for msg, data in zip((m for m in ev["msgs"] if m["op"] == "r" and "data" in m), reads, strict=False):
+                p = regs.read(ev["t_ns"], ev["port"], msg.get("addr", ev["addr"]), bytes(data))
+                if p is not None:
+                    yield p
+
+    for ev in events:
+        if ev["kind"] == "fault" and ev.get("injected") and any(h[0]["port"] == ev["port"] for h in held):
+            if ev.get("fault") == "busy" and "length" in ev:
+                yield from flush(ev["port"], busy=True)
+            elif ev.get("fault") == "corrupt" and "byte" in ev and "bit" in ev:
+                last = next(h[1] for h in held if h[0]["port"] == ev["port"])
+                if last and 0 <= ev["byte"] < len(last[-1]):
+                    last[-1][ev["byte"]] ^= 1 << ev["bit"]  # the byte the device presented
+            continue
+        if ev["kind"] != "i2c":
+            continue
+        yield from flush(ev["port"])
+        reads: list[bytearray] = []
+        for msg in ev["msgs"]:
+            if msg.get("nak"):
+                break
+            addr, data = msg.get("addr", ev["addr"]), bytes.fromhex(msg.get("data", ""))
+            if msg["op"] == "w":
+                regs.write(addr, data)
+            else:
+                reads.append(bytearray(data))
+        held.append((ev, reads))
+    for port in sorted({h[0]["port"] for h in held}):
+        yield from flush(port)
+
+
+def _adns(events: Sequence[Event]) -> Iterator[Presented]:
+    """Delta_X / Delta_Y reads (in one transfer, or address and data split over two), and
+    Motion_Burst's bytes 1-2 (ADNS-MOT-2, ADNS-MOT-5)."""
+    waiting: dict[str, int] = {}
+    for ev in events:
+        if ev["kind"] != "spi":
+            continue
+        port, tx, rx = ev["port"], bytes.fromhex(ev.get("tx", "")), bytes.fromhex(ev.get("rx", ""))
+        if not tx:
+            continue
+        if port in waiting and not tx[0] & adns.WRITE_BIT and not any(tx):
+            register, data = waiting.pop(port), rx
+        else:
+            waiting.pop(port, None)
+            if tx[0] & adns.WRITE_BIT:
+                continue
+            if len(tx) == 1:
+                waiting[port] = tx[0]
+                continue
+            register, data = tx[0], rx[1:]
+        signed = [b - 256 if b & 0x80 else b for b in data]
+        if register == adns.MOTION_BURST and len(data) >= 3:
+            for name, value in (("dx", signed[1]), ("dy", signed[2])):
+                yield Presented(ev["t_ns"], port, "adns3080", None, name, {name: value}, "counts", data[:3])
+        elif register in (adns.DELTA_X, adns.DELTA_Y) and data:
+            name = "dx" if register == adns.DELTA_X else "dy"
+            yield Presented(ev["t_ns"], port, "adns3080", None, name, {name: signed[0]}, "counts", data[:1])
+
+
+def presented_values(events: Iterable[Event]) -> list[Presented]:
+    """Every value the trace shows a device presenting, in time order. Serial ports are
+    told apart by name: ``srf02`` (the SRF02 bus) and ``tic`` (the rig's names)."""
+    evs = [e for e in events if isinstance(e.get("port"), str)]
+    out = [
+        *_srf02_serial(evs, "srf02"),
+        *_tic_serial(evs, "tic"),
+        *_i2c(evs),
+        *_adns(evs),
+    ]
+    return sorted(out, key=lambda p: p.t_ns)
+
+
+# --------------------------------------------------------------------------- comparing
+
+
+def _circular(a: float, b: float) -> float:
+    d = math.fmod(a - b, 360.0)
+    return min(abs(d), 360.0 - abs(d))
+
+
+def matches(reading: Reading, p: Presented) -> bool:
+    """Whether ``reading`` says what ``p`` presented, within the unit's resolution."""
+    v = reading.value
+    if reading.device == "srf02":
+        raw = p.values["range"]
+        if v is None:
+            return raw == 0  # SRF02-RES-1: 0 means no echo
+        if reading.unit == p.unit:
+            return abs(v - raw) < 1
+        k_dev, k_line = US_PER_UNIT[p.unit], US_PER_UNIT[reading.unit]  # SRF02-DEC-1: unit = us // k
+        return raw * k_dev - k_line <= v * k_line <= (raw + 1) * k_dev + k_line
+    if v is None:
+        return False
+    if reading.device == "cmps03":
+        if reading.unit == "raw":
+            return any(abs(v - x) < 1 for x in p.values.values())
+        word, byte = p.values.get("word"), p.values.get("byte")
+        res_byte = 360.0 / cmps03.BYTE_FULL_CIRCLE
+        return (word is not None and _circular(v, word / 10.0) <= 0.1) or (
+            byte is not None and _circular(v, byte * res_byte) <= res_byte
+        )
+    return abs(v - p.values[reading.quantity]) < 1
+
+
+def _hint(reading: Reading, p: Presented) -> str:
+    """Why a reading may differ: the bytes swapped, another unit, a raw register value."""
+    v = reading.value
+    if v is None:
+        return ""
+    if reading.device == "srf02":
+        raw = p.values["range"]
+        if v == ((raw & 0xFF) << 8 | raw >> 8) and v != raw:
+            return "; it is the result with its bytes swapped (SRF02-RES-1: high byte first)"
+        if reading.unit != p.unit and abs(v - raw) < 1:
+            return f"; it is the number the ranger gave in {p.unit} (SRF02-CMD-1), labelled {reading.unit}"
+    if reading.device == "cmps03":
+        word = p.values.get("word")
+        if word is not None and v == ((word & 0xFF) << 8 | word >> 8):
+            return "; it is the word with its bytes swapped (CMPS03-REG-3: high byte first)"
+        if word is not None and reading.unit == "deg" and abs(v - word) < 1:
+            return "; it is the word in tenths of a degree (CMPS03-REG-3), not degrees"
+    if reading.device == "tic":
+        pos = p.values["position"]
+        swapped = int.from_bytes(pos.to_bytes(4, "little", signed=True), "big", signed=True)
+        if v == swapped and v != pos:
+            return "; it is the position read big-endian (TIC-VAR-1: variables are little-endian)"
+    return ""
+
+
+def _show(p: Presented) -> str:
+    parts = ", ".join(f"{k} {v}" for k, v in p.values.items())
+    unit = f" {p.unit}" if p.unit and p.device == "srf02" else ""
+    return f"{parts}{unit} (bytes {p.data.hex()}) at {p.t_ns / 1e6:.3f} ms"
+
+
+def check_readings(
+    events: Iterable[Event], readings: Iterable[Reading], *, lag_ns: int = DEFAULT_LAG_NS
+) -> list[ReadingFinding]:
+    """Each reading against the device's value at its time (see the module docstring).
+
+    A reading matches the latest value the device presented before the line was seen, or
+    one presented later than the value the previous line of that device matched and at
+    most ``lag_ns`` before the line (the DUT read again before its line reached us)."""
+    presented = presented_values(events)
+    out: list[ReadingFinding] = []
+    last_match: dict[tuple[str, str], int] = {}
+    for r in readings:
+        key = (r.device, r.quantity)
+        cands = [
+            p
+            for p in presented
+            if p.device == r.device
+            and p.quantity == r.quantity
+            and p.t_ns <= r.t_ns
+            and (r.address is None or p.address == r.address)
+            and (r.port is None or p.port == r.port)
+        ]
+        evidence: dict[str, Any] = {"line": r.text, "lineno": r.lineno}
+        fact = FACTS[r.device]
+        if not cands:
+            out.append(
+                ReadingFinding(
+                    r.t_ns,
+                    r.port or r.device,
+                    f"{r.device} {r.quantity} printed ({r.text}) before the device presented any on the wire",
+                    fact=fact,
+                    evidence=evidence,
+                )
+            )
+            continue
+        latest, since = cands[-1], last_match.get(key, -1)
+        recent = [p for p in cands if p.t_ns >= since and r.t_ns - p.t_ns <= lag_ns] + [latest]
+        hit = next((p for p in reversed(recent) if matches(r, p)), None)
+        if hit is not None:
+            last_match[key] = hit.t_ns
+            continue
+        evidence.update(device_value=latest.values, device_unit=latest.unit, device_t_ns=latest.t_ns)
+        evidence["bytes"] = latest.data.hex()
+        older = next((p for p in reversed(cands) if matches(r, p)), None)
+        if older is not None:
+            message = (
+                f"stale {r.device} {r.quantity}: the line ({r.text}) is what the device presented at "
+                f"{older.t_ns / 1e6:.3f} ms; since then it presented {_show(latest)}"
+            )
+            evidence["matches_t_ns"] = older.t_ns
+        else:
+            message = f"{r.device} {r.quantity}: the line ({r.text}) is not what the device presented: {_show(latest)}"
+            message += _hint(r, latest)
+        out.append(ReadingFinding(r.t_ns, latest.port, message, fact=fact, evidence=evidence))
+    return out
+
+
+def schema_finding(t_ns: int, lineno: int, text: str, why: str) -> ReadingFinding:
+    """A line that names a device but is not a valid reading (docs/conform.md's schema)."""
+    return ReadingFinding(
+        t_ns,
+        "stdout",
+        f"line {lineno} is not a valid reading ({why}): {text.strip()[:120]}",
+        severity="warning",
+        fact="",
+        evidence={"line": text.strip(), "lineno": lineno},
+    )
