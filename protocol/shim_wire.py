@@ -1,4 +1,4 @@
-"""The LD_PRELOAD shim's wire protocol (version 3): constants, header layout and the
+"""The LD_PRELOAD shim's wire protocol (version 4): constants, header layout and the
 codecs of every op's payload. Pure functions, no I/O; the C side is ``shim/wire.h``
 (tests/test_shim_wire.py checks the two agree) and docs/shim.md documents both.
 
@@ -20,12 +20,15 @@ import struct
 from dataclasses import dataclass
 
 MAGIC = b"SH"
-WIRE_VERSION = 3  # the newest version; a server answers in the request's version
-WIRE_VERSIONS = (1, 2, 3)
+WIRE_VERSION = 4  # the newest version; a server answers in the request's version
+WIRE_VERSIONS = (1, 2, 3, 4)
 # version 3: LINE / RELEASE on the process's held report connection; its reports end with it
 WIRE_VERSION_HELD = 3
+# version 4: WRITE, a program's bytes on a served pty with the CLOCK_MONOTONIC time of its write()
+WIRE_VERSION_WRITE = 4
 OP_OPEN, OP_I2C, OP_SPI, OP_SET = 0x01, 0x02, 0x03, 0x04
 OP_LINE, OP_RELEASE = 0x05, 0x06  # version 2: serial line settings a program asked for
+OP_WRITE = 0x07  # version 4
 OP_REPLY = 0x80
 KIND_I2C, KIND_SPI = 1, 2
 REQ = struct.Struct("<2sBBII")  # magic, version, op, seq, len
@@ -46,6 +49,8 @@ SET_BODY = struct.Struct("<II")  # mode, max_speed_hz
 LINE_HEAD = struct.Struct("<IIIIIBBH")  # pid, c_cflag, ispeed, ospeed, c_iflag, call, action, 0; then the path
 RELEASE_HEAD = struct.Struct("<I")  # pid; then the path
 LINE_CALLS = {1: "tcsetattr", 2: "TCSETS", 3: "TCSETS2", 4: "TCSETA"}
+WRITE_HEAD = struct.Struct("<IHHQ")  # pid, path length, 0, t_ns (CLOCK_MONOTONIC at the call); then path, data
+WRITE_MAX = 65536  # the shim sends at most this much of one write() (the rest: a short write, as a tty may)
 
 I2C_RDWR_MAX_MSGS = 42  # I2C_RDWR_IOCTL_MAX_MSGS
 I2C_MAX_MSG_LEN = 8192  # i2c-dev: an I2C_RDWR message, a read() or write()
@@ -213,3 +218,36 @@ def decode_line(op: int, payload: bytes) -> tuple[int, str, tuple[int, int, int]
         pid, cflag, ispeed, ospeed = fields[:4]
         return pid, path, (cflag, ispeed, ospeed)
     return fields[0], path, None
+
+
+@dataclass(frozen=True)
+class SerialWrite:
+    """What a program wrote on a served pty (OP_WRITE): its pid, the pty path, the
+    CLOCK_MONOTONIC time of the write() call and the bytes."""
+
+    pid: int
+    path: str
+    t_mono_ns: int
+    data: bytes
+
+
+def encode_write(pid: int, path: str, t_mono_ns: int, data: bytes) -> bytes:
+    raw = path.encode()
+    return WRITE_HEAD.pack(pid, len(raw), 0, t_mono_ns) + raw + data
+
+
+def decode_write(payload: bytes) -> SerialWrite:
+    """An OP_WRITE payload; EPROTO when short (the path longer than what follows the head),
+    EMSGSIZE for more than WRITE_MAX bytes of data, EINVAL for none."""
+    if len(payload) < WRITE_HEAD.size:
+        raise WireError(errno.EPROTO, "WRITE payload too short")
+    pid, path_len, _, t_ns = WRITE_HEAD.unpack_from(payload, 0)
+    end = WRITE_HEAD.size + path_len
+    if len(payload) < end:
+        raise WireError(errno.EPROTO, "WRITE path longer than the payload")
+    data = payload[end:]
+    if not data:
+        raise WireError(errno.EINVAL, "WRITE without data")
+    if len(data) > WRITE_MAX:
+        raise WireError(errno.EMSGSIZE, f"WRITE of {len(data)} bytes (at most {WRITE_MAX})")
+    return SerialWrite(pid, payload[WRITE_HEAD.size : end].decode("utf-8", "replace"), t_ns, bytes(data))

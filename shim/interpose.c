@@ -320,7 +320,9 @@ EXPORT ssize_t __read_chk(int fd, void *buf, size_t count, size_t buflen) {
 EXPORT ssize_t write(int fd, const void *buf, size_t count) {
     ensure_init();
     int handled = 0;
-    ssize_t r = dev_maybe(fd) ? fake_rw(fd, (void *)buf, count, 0, &handled) : 0;
+    ssize_t r = dev_maybe(fd)      ? fake_rw(fd, (void *)buf, count, 0, &handled)
+                : serial_maybe(fd) ? serial_write(fd, buf, count, &handled)
+                                   : 0;
     return handled ? r : real_write(fd, buf, count);
 }
 

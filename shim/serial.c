@@ -12,6 +12,14 @@
  * process sends RELEASE. No server, an old server or any error: nothing happens, and the
  * program's result and errno are what libc gives.
  *
+ * Host-stamped writes: write() on such an fd reads CLOCK_MONOTONIC first, then sends the bytes
+ * with that time to the server (WRITE, wire version 4) instead of the pty, and returns once the
+ * server has them on the line at that time: a late bridge thread no longer makes a host's byte
+ * late in the trace and the model. The pty is left to the kernel when output processing is on
+ * (OPOST: the kernel would change the bytes), for a server that does not know WRITE (older
+ * version: EPROTONOSUPPORT) and when there is no server: then the bytes are written to the pty
+ * and stamped when the bridge reads them (docs/serial.md).
+ *
  * The reports of a process go over one connection of its own, held for as long as the
  * process has a served pty open (the "held report connection", fd >= 256, close-on-exec):
  * the server drops the process's reports when it closes, so a killed program leaves no
@@ -26,6 +34,7 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <termios.h>
+#include <time.h>
 #include <unistd.h>
 
 #include "termios_kernel.h"
@@ -54,7 +63,8 @@ static int held_connect(void) {
     return s;
 }
 
-/* one request / answer on the held connection; 0, or -1 (fail_at_once: it failed before the deadline) */
+/* one request / answer on the held connection: the server's status (>= 0), or -1 (fail_at_once: it
+ * failed before the deadline, the server closed the connection) */
 static int held_transact(int s, const uint8_t *req, size_t len, uint8_t op, uint32_t seq, int *fail_at_once) {
     int64_t deadline = now_ms() + timeout_ms;
     uint8_t hdr[REP_HDR];
@@ -69,25 +79,32 @@ static int held_transact(int s, const uint8_t *req, size_t len, uint8_t op, uint
         return -1; /* out of step (an old server answers in its own version: fine, the status says no) */
     uint8_t body[64];
     if (plen && recv_all(s, body, plen, deadline)) return -1;
-    LOG("serial: op %u -> status %u", op, get32(hdr + 8));
-    return 0;
+    int32_t status = (int32_t)get32(hdr + 8);
+    LOG("serial: op %u -> status %d", op, status);
+    return status < 0 ? -1 : status;
 }
 
-/* One request on the process's held report connection, its answer awaited at most the timeout. */
-static void serial_send(uint8_t op, int idx, const uint8_t *head, size_t head_len) {
-    int saved = errno;
+/* One request (head, the path, data) on the process's held report connection, its answer awaited
+ * at most the timeout. The server's status; SERIAL_NOT_SENT when it never reached a server (none
+ * to connect to), SERIAL_NO_ANSWER when it may have (sent, no answer in time). Keeps errno. */
+#define SERIAL_NOT_SENT (-2)
+#define SERIAL_NO_ANSWER (-1)
+static int serial_request(uint8_t op, uint8_t version, int idx, const uint8_t *head, size_t head_len,
+                          const uint8_t *data, size_t data_len) {
+    int saved = errno, result = SERIAL_NOT_SENT;
     const char *path = serial_paths[idx];
-    size_t plen = strlen(path), len = head_len + plen;
+    size_t plen = strlen(path), len = head_len + plen + data_len;
     uint8_t *req = malloc(REQ_HDR + len);
     if (!req) {
         errno = saved;
-        return;
+        return result;
     }
     sigset_t old;
     shim_block_signals(&old);
     pthread_mutex_lock(&held_mu);
     memcpy(req + REQ_HDR, head, head_len);
     memcpy(req + REQ_HDR + head_len, path, plen);
+    if (data_len) memcpy(req + REQ_HDR + head_len + plen, data, data_len);
     for (int attempt = 0; attempt < 2; attempt++) {
         int s = atomic_load(&held_fd), fresh = 0, at_once = 0;
         if (s >= 0 && atomic_load(&held_pid) != getpid()) {
@@ -96,15 +113,18 @@ static void serial_send(uint8_t op, int idx, const uint8_t *head, size_t head_le
         }
         if (s < 0) {
             if ((s = held_connect()) < 0) {
-                LOG("serial %s: no server at %s (%s): not reported", path, socket_path, strerror(errno));
+                LOG("serial %s: no server at %s (%s): op %u not sent", path, socket_path, strerror(errno), op);
                 break;
             }
             fresh = 1;
         }
         uint32_t seq = ++held_seq;
-        put_req_header(req, WIRE_VERSION_LINE, op, seq, len);
-        if (held_transact(s, req, REQ_HDR + len, op, seq, &at_once) == 0) break;
+        put_req_header(req, version, op, seq, len);
+        result = held_transact(s, req, REQ_HDR + len, op, seq, &at_once);
+        if (result >= 0) break;
         held_drop(s);
+        /* closed at once by the server before it read it: not sent; silent: it may have it */
+        result = at_once ? SERIAL_NOT_SENT : SERIAL_NO_ANSWER;
         if (fresh || !at_once) {
             LOG("serial %s: no answer from the server (op %u)", path, op);
             break;
@@ -119,6 +139,45 @@ static void serial_send(uint8_t op, int idx, const uint8_t *head, size_t head_le
     shim_restore_signals(&old);
     free(req);
     errno = saved;
+    return result;
+}
+
+static void serial_send(uint8_t op, int idx, const uint8_t *head, size_t head_len) {
+    serial_request(op, WIRE_VERSION_LINE, idx, head, head_len, NULL, 0);
+}
+
+ssize_t serial_write(int fd, const void *buf, size_t count, int *handled) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts); /* the moment of the call: the bytes' time on the line */
+    *handled = 0;
+    int idx = serial_get(fd), saved = errno;
+    if (idx < 0 || count == 0) return 0;
+    struct termios t;
+    if (tcgetattr(fd, &t) != 0 || (t.c_oflag & OPOST)) { /* the kernel's output processing: leave it the pty */
+        errno = saved;
+        return 0;
+    }
+    size_t n = count > WRITE_MAX ? WRITE_MAX : count;
+    uint8_t *data = malloc(n);
+    if (!data || copy_in(data, buf, n)) { /* a bad buffer: the real write() gives EFAULT */
+        free(data);
+        errno = saved;
+        return 0;
+    }
+    uint8_t head[WRITE_HDR];
+    put32(head, (uint32_t)getpid());
+    put16(head + 4, (uint32_t)strlen(serial_paths[idx]));
+    put16(head + 6, 0);
+    put64(head + 8, (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec);
+    int st = serial_request(OP_WRITE, WIRE_VERSION_WRITE, idx, head, sizeof head, data, n);
+    free(data);
+    errno = saved;
+    if (st == 0 || st == SERIAL_NO_ANSWER) { /* on the line (or maybe: never send them twice) */
+        *handled = 1;
+        return (ssize_t)n;
+    }
+    LOG("serial %s: write of %zu not taken (status %d): to the pty", serial_paths[idx], n, st);
+    return 0;
 }
 
 void serial_report(const struct line_report *r) {

@@ -137,6 +137,7 @@ static inline void put16(uint8_t *p, uint32_t v) { p[0] = (uint8_t)v; p[1] = (ui
 static inline void put32(uint8_t *p, uint32_t v) { put16(p, v & 0xFFFF); put16(p + 2, v >> 16); }
 static inline uint32_t get16(const uint8_t *p) { return (uint32_t)p[0] | (uint32_t)p[1] << 8; }
 static inline uint32_t get32(const uint8_t *p) { return get16(p) | get16(p + 2) << 16; }
+static inline void put64(uint8_t *p, uint64_t v) { put32(p, (uint32_t)v); put32(p + 4, (uint32_t)(v >> 32)); }
 
 /* ---- the devices (i2c.c, spi.c) ----------------------------------------------------- */
 int i2c_ioctl(struct dev *d, unsigned long req, void *argp);
@@ -156,6 +157,10 @@ int serial_ioctl_prepare(int fd, unsigned long req, const void *argp, struct lin
 int serial_tcsetattr_prepare(int fd, int action, const struct termios *t, struct line_report *out);
 void serial_report(const struct line_report *r); /* keeps errno */
 void serial_release(int idx);
+/* write(fd, ...) on a served pty: the bytes go to the server (WRITE) stamped with CLOCK_MONOTONIC at
+ * the call; *handled 0 (not a served pty, output processing on, no server or an older one): the
+ * caller writes them to the pty itself. Keeps errno when handled. */
+ssize_t serial_write(int fd, const void *buf, size_t count, int *handled);
 /* The program closes fd (close, dup2/dup3 over it) or [first, last] (close_range): if the
  * process's held report connection is among them, forget it (never used or closed again).
  * Lock-free, async-signal-safe. */

@@ -1,5 +1,5 @@
 /*
- * wire.h - the shim's wire protocol (version 3): constants shared by every part of the
+ * wire.h - the shim's wire protocol (version 4): constants shared by every part of the
  * shim. protocol/shim_wire.py is the Python side of the same format and
  * tests/test_shim_wire.py checks that the numbers here equal the module's; docs/shim.md
  * documents both.
@@ -12,6 +12,8 @@
 #define WIRE_VERSION 1      /* ops 0x01..0x04 go out as version 1, so a v1 server serves them */
 #define WIRE_VERSION_LINE 3 /* LINE / RELEASE go out as version 3, on the process's held report connection
                               * (its reports end when it closes); older servers answer EPROTONOSUPPORT */
+#define WIRE_VERSION_WRITE 4 /* WRITE goes out as version 4 on the held connection; an older server answers
+                              * EPROTONOSUPPORT and the bytes go to the pty as the program wrote them */
 
 #define OP_OPEN 0x01
 #define OP_I2C 0x02
@@ -19,6 +21,7 @@
 #define OP_SET 0x04
 #define OP_LINE 0x05
 #define OP_RELEASE 0x06
+#define OP_WRITE 0x07 /* version 4: bytes a program wrote on a served pty, stamped at the call */
 #define OP_REPLY 0x80
 
 #define KIND_I2C 1
@@ -34,6 +37,9 @@
 #define SPI_WIRE_XFER_HDR 16 /* u32 len, u32 speed_hz, u16 delay_us, u8 cs_change, u8 word_delay_us, u32 flags */
 #define SPI_WIRE_TX 0x1     /* transfer flags: the program gave a tx buffer (or no buffer at all) */
 #define SPI_WIRE_RX 0x2     /* the program gave an rx buffer */
+
+#define WRITE_HDR 16        /* u32 pid, u16 path_len, u16 0, u64 t_ns (CLOCK_MONOTONIC at the call); path, data */
+#define WRITE_MAX 65536     /* a longer write() sends this much and returns the count, as a short write */
 
 #define LINE_CALL_TCSETATTR 1
 #define LINE_CALL_TCSETS 2

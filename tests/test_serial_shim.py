@@ -217,7 +217,7 @@ def test_line_requests_on_the_wire(pty_served):
     line = struct.pack("<IIIIIBBH", me, 0o4275, 9600, 9600, 0, 1, 0, 0)
     assert ask(2, 0x05, line + b"/dev/pts/999")[4] == errno.ENOENT
     assert ask(3, 0x05, line + b"/dev/pts/999")[4] == errno.ENOENT
-    assert ask(4, 0x05, line + bridge.path.encode())[4] == errno.EPROTONOSUPPORT
+    assert ask(5, 0x05, line + bridge.path.encode())[4] == errno.EPROTONOSUPPORT
     magic, version, op, seq, status, _ = ask(1, 0x01, bytes([1, 0, 0, 0]) + struct.pack("<I", 1) + b"/dev/i2c-9")
     assert (magic, version, op, seq, status) == (b"SH", 1, 0x81, 7, errno.ENOENT)
     assert ask(2, 0x06, struct.pack("<I", me) + bridge.path.encode())[4] == 0

@@ -25,6 +25,11 @@ Decisions:
   keeps (baud, CSTOPB, PARODD, CMSPAR); when the kernel's settings change without a report
   (another program without the shim) or the program closes the port (`shim_release`), it
   goes back to termios (``source`` "termios").
+- Host-stamped writes: a program under the shim (wire version 4) sends its write()s on the pty
+  to the shim server with the CLOCK_MONOTONIC time of the call, and the server hands them to
+  `stamped_write`: the bytes go on the line at that time, not when this thread reads them.
+  Bytes the program wrote around the shim (stdio's internal writes, a program without the shim)
+  still come through the master and are stamped when read (docs/serial.md).
 """
 
 from __future__ import annotations
@@ -161,6 +166,7 @@ class PtyBridge:
         self._next_ok = 0
         self._drain_handle: Handle | None = None
         self.lost_bytes = 0
+        self.stamped_bytes = 0  # bytes the shim delivered with their write() time (stamped_write)
         self._io = threading.RLock()  # termios checks and master reads, in order
         self._shim: ShimReport | None = None
         self._applied: tuple[Any, ...] | None = None
@@ -273,6 +279,17 @@ class PtyBridge:
                 self._pump()
                 self._shim = None
                 self._check_termios(force=True)
+
+    def stamped_write(self, data: bytes, t_ns: int | None) -> None:
+        """A program wrote ``data`` at ``t_ns`` (the rig's clock; None: now), told by the shim.
+
+        What it wrote on the pty itself before is taken in first, and the settings checked,
+        so the line sees everything in the order the program wrote it."""
+        with self._io:
+            self._pump()
+            self._check_termios()
+            self.stamped_bytes += len(data)
+            self.endpoint.host_write(data, t_ns)
 
     @property
     def host_source(self) -> str | None:

@@ -48,6 +48,8 @@ class SerialEndpoint:
         self.data_ready = threading.Condition(self.lock)
         self._handle: Handle | None = None
         self._armed_at: int | None = None
+        self._model_t_ns = -(1 << 62)  # the latest time given to the model (receive, poll)
+        self.late_stamps = 0
         self.closed = False
 
     @property
@@ -62,9 +64,17 @@ class SerialEndpoint:
             return self.line.set_host(now, config, host_input, source)
 
     def host_write(self, data: bytes, t_ns: int | None = None) -> int:
-        """The host wrote ``data`` (now, or at ``t_ns``); returns when the wire is done with it."""
+        """The host wrote ``data`` (now, or at ``t_ns``); returns when the wire is done with it.
+
+        A ``t_ns`` in the past (a host-stamped write that arrived late) is taken as it is,
+        unless the model has already been given a later time (an input or a deadline): then
+        at that time, so the model's time never runs backwards (``late_stamps`` counts them)."""
         with self.lock:
-            now = self.clock.now_ns() if t_ns is None else t_ns
+            if t_ns is None:
+                now = self.clock.now_ns()
+            else:
+                now = max(int(t_ns), self._model_t_ns)
+                self.late_stamps += now != t_ns
             self._service_at(now)
             end = self.line.host_write(now, bytes(data))
             self._arm()
@@ -115,9 +125,11 @@ class SerialEndpoint:
         for _ in range(10_000):
             to_device, to_host = self.line.poll(now)
             for item in to_device:
+                self._model_t_ns = max(self._model_t_ns, item.t_ns)
                 self._handle_outputs(now, self.model.receive(item.t_ns, bytes([item.value])))
             deadline = self.model.next_deadline()
             if deadline is not None and deadline < now:
+                self._model_t_ns = max(self._model_t_ns, deadline)
                 self._handle_outputs(now, self.model.poll(deadline))
             for t, data in to_host:
                 self._deliver_host(t, data)

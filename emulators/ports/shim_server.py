@@ -16,11 +16,18 @@ shim reports what a program asks tcsetattr / TCSETS* for on those paths (a Linux
 hides data bits and parity from the bridge's termios reads) and the server hands that to
 the bridge (`PtyBridge.shim_settings` / `shim_release`).
 
-Wire protocol (version 2 = version 1 + LINE and RELEASE; little-endian): the format, its
-codecs and the kernel's limits live in `protocol.shim_wire` (documented in docs/shim.md).
-The server accepts version 1 and 2 requests and answers in the request's version; the
-shim sends v1 ops as version 1, so either side may be older. Anything that reaches the
-socket is checked as the kernel checks it (i2c-dev's message count and length, the
+Host-stamped serial writes (wire version 4, WRITE): a program under the shim sends what it
+write()s on a served pty here, with the CLOCK_MONOTONIC time of the call, instead of into the
+pty; the server hands bytes and time to the bridge (`PtyBridge.stamped_write`), so the trace and
+the model see the byte when the program wrote it, not when a thread got round to reading it
+(docs/serial.md, "Host-stamped writes"). Only for the peer's own pid, only on a `RealClock`
+(whose time is CLOCK_MONOTONIC less its epoch); answered once the bytes are on the line.
+
+Wire protocol (version 2 = version 1 + LINE and RELEASE; 3: the held report connection; 4:
+WRITE; little-endian): the format, its codecs and the kernel's limits live in
+`protocol.shim_wire` (documented in docs/shim.md). The server accepts versions 1 to 4 and
+answers in the request's version; the shim sends v1 ops as version 1, so either side may be
+older. Anything that reaches the socket is checked as the kernel checks it (i2c-dev's message count and length, the
 7-bit address, spidev's buffer size and speed) before any wire time is booked, and gets
 the kernel's errno.
 
@@ -67,6 +74,7 @@ from protocol.shim_wire import (
     OP_RELEASE,
     OP_SET,
     OP_SPI,
+    OP_WRITE,
     REQ,
     WIRE_VERSION,
     WIRE_VERSIONS,
@@ -540,6 +548,8 @@ class ShimServer:
                 return self._spi(conn, conn.spi, payload)
             if op in (OP_LINE, OP_RELEASE):
                 return self._line(conn, op, payload, version)
+            if op == OP_WRITE and version >= wire.WIRE_VERSION_WRITE:
+                return self._write(conn, payload)
             if op == OP_SET and conn.spi is not None:
                 mode, speed = wire.decode_set(payload)
                 with conn.spi.lock:
@@ -586,6 +596,25 @@ class ShimServer:
         else:
             bridge.shim_release(pid)
             conn.reports.discard(path)
+        return 0, b""
+
+    def _write(self, conn: _Conn, payload: bytes) -> tuple[int, bytes]:
+        """WRITE: a shim program's bytes on a served pty, at the time of its write() call.
+
+        The peer's own pid only (EPERM); a pty the server serves (ENOENT). The time goes from
+        CLOCK_MONOTONIC to the rig's clock; on any clock but a `RealClock` the stamp means
+        nothing here and the bytes are taken now."""
+        w = wire.decode_write(payload)
+        if w.pid != conn.peer_pid:
+            return errno.EPERM, b""
+        bridge = self.serial.get(w.path)
+        if bridge is None:
+            return errno.ENOENT, b""
+        t_ns = None
+        if isinstance(self.clock, RealClock):
+            now = self.clock.now_ns()
+            t_ns = min(now, w.t_mono_ns - (time.monotonic_ns() - now))  # never in the future
+        bridge.stamped_write(w.data, t_ns)
         return 0, b""
 
     def _i2c(self, bus: I2CBus, payload: bytes) -> tuple[int, bytes]:
