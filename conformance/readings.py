@@ -391,8 +391,11 @@ def matches(reading: Reading, p: Presented) -> bool:
             return raw == 0  # SRF02-RES-1: 0 means no echo
         if reading.unit == p.unit:
             return abs(v - raw) < 1
-        k_dev, k_line = US_PER_UNIT[p.unit], US_PER_UNIT[reading.unit]  # SRF02-DEC-1: unit = us // k
-        return raw * k_dev - k_line <= v * k_line <= (raw + 1) * k_dev + k_line
+        # SRF02-DEC-1: unit = us // k, so the device's value stands for [raw, raw + 1) * k us; the
+        # line's for one of its units either way (rounded or floored); 58 and 148 us are 2.55 cm an
+        # inch, not 2.54: a DUT converting with 2.54 is right within 1 %
+        k_dev, k_line = US_PER_UNIT[p.unit], US_PER_UNIT[reading.unit]
+        return abs(v * k_line - (raw + 0.5) * k_dev) <= k_dev / 2 + k_line + 0.01 * raw * k_dev
     if v is None:
         return False
     if reading.device == "cmps03":
@@ -400,6 +403,8 @@ def matches(reading: Reading, p: Presented) -> bool:
             return any(abs(v - x) < 1 for x in p.values.values())
         word, byte = p.values.get("word"), p.values.get("byte")
         res_byte = 360.0 / cmps03.BYTE_FULL_CIRCLE
+        if not -res_byte <= v <= 360.0 + res_byte:  # a bearing, not a number that wraps to one
+            return False
         return (word is not None and _circular(v, word / 10.0) <= 0.1) or (
             byte is not None and _circular(v, byte * res_byte) <= res_byte
         )
@@ -419,7 +424,7 @@ def _hint(reading: Reading, p: Presented) -> str:
             return f"; it is the number the ranger gave in {p.unit} (SRF02-CMD-1), labelled {reading.unit}"
     if reading.device == "cmps03":
         word = p.values.get("word")
-        if word is not None and v == ((word & 0xFF) << 8 | word >> 8):
+        if word is not None and v == ((word & 0xFF) << 8 | word >> 8) and v != word:
             return "; it is the word with its bytes swapped (CMPS03-REG-3: high byte first)"
         if word is not None and reading.unit == "deg" and abs(v - word) < 1:
             return "; it is the word in tenths of a degree (CMPS03-REG-3), not degrees"

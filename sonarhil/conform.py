@@ -243,7 +243,7 @@ def _rule_info(name: str) -> tuple[str, str]:
 
 
 def _evidence(ev: dict[str, Any]) -> str:
-    keep = {k: v for k, v in ev.items() if k not in ("t_ns", "port")}
+    keep = {k: v for k, v in ev.items() if k not in ("t_ns", "port", "line", "lineno")}  # the line is in the message
     text = json.dumps(keep, separators=(", ", ": "))
     return text if len(text) <= 200 else text[:197] + "..."
 
@@ -270,8 +270,9 @@ def human_report(v: Verdict, out: Any) -> None:
             w(f"  fact: {'; '.join(facts)} (docs/devices/)")
         for f in fs[:SHOWN_PER_RULE]:
             w(f"  {f['t_ns'] / 1e6:10.3f} ms  {f['port']:8} {f['message']}")
-            if f["evidence"]:
-                w(f"  {'':22}evidence: {_evidence(f['evidence'])}")
+            shown = _evidence(f["evidence"])
+            if shown != "{}":
+                w(f"  {'':22}evidence: {shown}")
         if len(fs) > SHOWN_PER_RULE:
             w(f"  ... and {len(fs) - SHOWN_PER_RULE} more (--json FILE lists every one)")
         if fix:
@@ -377,7 +378,9 @@ def _conform(args: argparse.Namespace, cmd: list[str], bench: Any, scenario: Any
     if status in (126, 127) and not out.lines:
         return 2  # not found / not executable: said on stderr by run_program
     trace = read_trace(trace_path)
-    events = list(trace.events)
+    # in time order: a host-stamped write (docs/serial.md) is written when it arrives, which
+    # may be after events of other ports that happened later; ties keep the file's order
+    events = sorted(trace.events, key=lambda e: e["t_ns"])
     findings = [normalise(f) for f in run_rules(events, trace.header)]
     findings += [normalise(f) for f in out.bad]
     findings += [normalise(f) for f in rd.check_readings(events, out.readings)]

@@ -1,0 +1,322 @@
+"""conformance/readings.py: a program's printed readings against what the devices presented.
+
+Traces are written here from the device facts (the command and reply bytes of
+docs/devices/*.md), not taken from the emulator, plus one run through the real rig in
+virtual time; property tests cover the value ranges and units.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from conformance import readings as rd
+from emulators.clock import VirtualClock
+from emulators.rig import build_rig
+from emulators.trace import Trace
+from tests.examples_budget import examples
+
+MS = 1_000_000
+UNIT_CMD = {"inch": 0x50, "cm": 0x51, "us": 0x52}  # SRF02-CMD-1
+AUTO_CMD = {"inch": 0x53, "cm": 0x54, "us": 0x55}  # SRF02-CMD-2
+
+
+def ser(t_ms, direction, data, port="srf02"):
+    return {"t_ns": int(t_ms * MS), "port": port, "kind": "serial", "dir": direction, "data": bytes(data).hex()}
+
+
+def srf02_serial_trace(values, unit="cm", auto=False, start_ms=0, period_ms=100):
+    """Ranging then (without auto) get range 0x5E 70 ms later; the 2-byte result high byte
+    first (SRF02-RES-1, SRF02-CMD-5) 2 ms after."""
+    evs = []
+    for i, v in enumerate(values):
+        t = start_ms + i * period_ms
+        if auto:
+            evs.append(ser(t, "host>dev", [0, AUTO_CMD[unit]]))
+        else:
+            evs += [ser(t, "host>dev", [0, UNIT_CMD[unit]]), ser(t + 70, "host>dev", [0, 0x5E])]
+        evs.append(ser(t + 72, "dev>host", v.to_bytes(2, "big")))
+    return evs
+
+
+def reading(t_ms, **obj):
+    text = json.dumps(obj)
+    r = rd.parse_reading(text, int(t_ms * MS), 1)
+    assert r is not None
+    return r
+
+
+# ---------------------------------------------------------------- SRF02
+
+
+@given(v=st.integers(0, 0xFFFF), unit=st.sampled_from(["cm", "inch", "us"]), auto=st.booleans())
+def test_the_srf02_value_as_presented_matches(v, unit, auto):
+    """SRF02-RES-1: 16 bits, high byte first, in the commanded unit."""
+    evs = srf02_serial_trace([v], unit, auto)
+    assert rd.check_readings(evs, [reading(80, device="srf02", value=v, unit=unit)]) == []
+
+
+@given(v=st.integers(0, 0xFFFF))
+def test_swapped_bytes_are_found_and_named(v):
+    swapped = (v & 0xFF) << 8 | v >> 8
+    assume(abs(swapped - v) > 1)
+    (f,) = rd.check_readings(srf02_serial_trace([v]), [reading(80, device="srf02", value=swapped, unit="cm")])
+    assert f.rule == "readings-match-device" and f.severity == "error" and f.fact == "SRF02-RES-1"
+    assert "bytes swapped" in f.message and f.evidence["device_value"] == {"range": v}
+    assert f.evidence["bytes"] == v.to_bytes(2, "big").hex() and f.t_ns == 80 * MS
+
+
+@given(us=st.integers(0, 36_000))
+def test_a_correct_conversion_to_another_unit_matches(us):
+    """SRF02-DEC-1: cm = us // 58, inch = us // 148; a DUT that ranged in cm and prints inches
+    (cm / 2.54) or microseconds (cm * 58) says the same distance within the units' resolution."""
+    cm = us // 58
+    evs = srf02_serial_trace([cm], "cm")
+    for value, unit in ((cm / 2.54, "inch"), (cm * 58, "us"), (round(cm / 2.54), "inch")):
+        assert rd.check_readings(evs, [reading(80, device="srf02", value=value, unit=unit)]) == [], (value, unit)
+
+
+@given(inch=st.integers(3, 250))
+def test_the_number_in_the_wrong_unit_is_found(inch):
+    """Ranged in inches (0x50), printed as cm: off by 2.5x, and the hint names the unit."""
+    evs = srf02_serial_trace([inch], "inch")
+    (f,) = rd.check_readings(evs, [reading(80, device="srf02", value=inch, unit="cm")])
+    assert "in inch" in f.message and "labelled cm" in f.message
+
+
+def test_a_stale_value_is_found_and_a_fresh_one_is_not():
+    """The line after the second reply prints the first reply: stale (it matches the reading
+    presented 100 ms before, not the latest)."""
+    evs = srf02_serial_trace([120, 150])
+    fresh = [reading(80, device="srf02", value=120, unit="cm"), reading(180, device="srf02", value=150, unit="cm")]
+    assert rd.check_readings(evs, fresh) == []
+    stale = [reading(80, device="srf02", value=120, unit="cm"), reading(180, device="srf02", value=120, unit="cm")]
+    (f,) = rd.check_readings(evs, stale)
+    assert f.message.startswith("stale srf02 range") and f.evidence["matches_t_ns"] == 72 * MS
+
+
+def test_a_line_seen_just_after_the_next_read_still_matches_within_the_lag():
+    """The DUT printed reading 1 and at once read again: its line reached us 1 ms after reply
+    2 (within DEFAULT_LAG_NS), so it is judged against reply 1."""
+    evs = srf02_serial_trace([120, 150], period_ms=10)
+    lines = [reading(83, device="srf02", value=120, unit="cm")]
+    assert rd.check_readings(evs, lines) == []
+    late = [reading(82 + rd.DEFAULT_LAG_NS / MS + 5, device="srf02", value=120, unit="cm")]
+    assert rd.check_readings(evs, late)[0].message.startswith("stale")
+
+
+def test_a_reading_before_any_reply_and_a_reading_of_the_wrong_address():
+    evs = srf02_serial_trace([120])
+    (f,) = rd.check_readings(evs, [reading(50, device="srf02", value=120, unit="cm")])
+    assert "before the device presented any" in f.message
+    (g,) = rd.check_readings(evs, [reading(90, device="srf02", value=120, unit="cm", address=3)])
+    assert "before the device presented any" in g.message
+    assert rd.check_readings(evs, [reading(90, device="srf02", value=120, unit="cm", address=0)]) == []
+
+
+def test_no_echo_is_null_or_zero():
+    """SRF02-RES-1: 0 means no echo."""
+    evs = srf02_serial_trace([0])
+    assert rd.check_readings(evs, [reading(80, device="srf02", value=None, unit="cm")]) == []
+    (f,) = rd.check_readings(srf02_serial_trace([7]), [reading(80, device="srf02", value=None, unit="cm")])
+    assert f.evidence["device_value"] == {"range": 7}
+
+
+def test_an_injected_serial_fault_is_undone_with_its_reply():
+    """What the device presented before the fault counts: the fault event's ``reply``."""
+    evs = srf02_serial_trace([300])
+    wire_ev = evs[-1]
+    fault = {"t_ns": wire_ev["t_ns"], "port": "srf02", "kind": "fault", "injected": True, "fault": "corrupt"}
+    evs[-1:] = [{**fault, "reply": "012c"}, {**wire_ev, "data": "012d"}]
+    assert rd.check_readings(evs, [reading(80, device="srf02", value=300, unit="cm")]) == []
+
+
+def test_the_srf02_over_i2c_with_the_pointer_kept_across_transactions():
+    """I2C: the command in register 0 sets the unit; registers 2-3 high byte first, read with
+    [pointer write, read] in one transaction or split over two (the pointer stays)."""
+
+    def i2c(t_ms, *msgs):
+        return {"t_ns": int(t_ms * MS), "port": "i2c", "kind": "i2c", "addr": 0x70, "msgs": list(msgs), "ack": True}
+
+    evs = [
+        i2c(0, {"op": "w", "data": "0051"}),
+        i2c(70, {"op": "w", "data": "02"}, {"op": "r", "data": "0102"}),
+        i2c(100, {"op": "w", "data": "0050"}),
+        i2c(170, {"op": "w", "data": "02"}),
+        i2c(171, {"op": "r", "data": "0017"}),
+    ]
+    lines = [
+        reading(75, device="srf02", value=0x0102, unit="cm", address=0xE0),
+        reading(175, device="srf02", value=0x17, unit="inch"),
+    ]
+    assert rd.check_readings(evs, lines) == []
+
+
+# ---------------------------------------------------------------- CMPS03, ADNS-3080, Tic
+
+
+def cmps03_trace(word, byte, corrupt=None):
+    evs = [
+        {
+            "t_ns": 10 * MS,
+            "port": "i2c",
+            "kind": "i2c",
+            "addr": 0x60,
+            "msgs": [{"op": "w", "data": "00"}, {"op": "r", "data": bytes([14, byte, word >> 8, word & 0xFF]).hex()}],
+            "ack": True,
+        }
+    ]
+    if corrupt is not None:
+        data = bytearray(bytes.fromhex(evs[0]["msgs"][1]["data"]))
+        data[corrupt[0]] ^= 1 << corrupt[1]
+        evs[0]["msgs"][1]["data"] = data.hex()
+        evs.append(
+            {"t_ns": 10 * MS, "port": "i2c", "kind": "fault", "injected": True, "fault": "corrupt", "byte": corrupt[0]}
+            | {"bit": corrupt[1]}
+        )
+    return evs
+
+
+@given(tenths=st.integers(0, 3599), bit=st.integers(0, 7), which=st.integers(0, 3))
+def test_the_compass_in_degrees_raw_and_under_a_corrupt_fault(tenths, bit, which):
+    """CMPS03-REG-2 / CMPS03-REG-3: byte 0..255 and word 0..3599 of one bearing; the
+    reading is judged against them before an injected bit flip."""
+    byte = round(tenths / 10 * 256 / 360) % 256
+    for evs in (cmps03_trace(tenths, byte), cmps03_trace(tenths, byte, corrupt=(which, bit))):
+        ok = [
+            reading(11, device="cmps03", value=tenths / 10, unit="deg"),
+            reading(11, device="cmps03", value=byte * 360 / 256, unit="deg"),
+            reading(11, device="cmps03", value=tenths, unit="raw"),
+            reading(11, device="cmps03", value=byte, unit="raw"),
+        ]
+        assert rd.check_readings(evs, ok) == []
+
+
+@given(tenths=st.integers(100, 3599))
+def test_the_compass_word_printed_as_degrees_is_found(tenths):
+    byte = round(tenths / 10 * 256 / 360) % 256
+    (f,) = rd.check_readings(cmps03_trace(tenths, byte), [reading(11, device="cmps03", value=tenths, unit="deg")])
+    assert "tenths of a degree" in f.message
+
+
+def adns_burst(t_ms, dx, dy):
+    """Motion_Burst (ADNS-MOT-5): the address byte, then Motion, Delta_X, Delta_Y, ..."""
+    rx = bytes([0, 0x80, dx & 0xFF, dy & 0xFF, 100, 0, 0])
+    return {"t_ns": int(t_ms * MS), "port": "spi0.0", "kind": "spi", "tx": bytes(7).hex().replace("00", "50", 1)}, rx
+
+
+@given(dx=st.integers(-128, 127), dy=st.integers(-128, 127))
+def test_adns_deltas_are_signed_counts(dx, dy):
+    """ADNS-MOT-2: 8-bit two's complement; a DUT that forgets the sign prints dx + 256."""
+    ev, rx = adns_burst(5, dx, dy)
+    evs = [{**ev, "rx": rx.hex()}]
+    ok = [reading(6, device="adns3080", quantity="dx", value=dx), reading(6, device="adns3080", quantity="dy", value=dy)]
+    assert rd.check_readings(evs, ok) == []
+    if dx < 0:
+        (f,) = rd.check_readings(evs, [reading(6, device="adns3080", quantity="dx", value=dx + 256)])
+        assert f.fact == "ADNS-MOT-2"
+
+
+def test_adns_register_reads_split_over_two_transfers():
+    evs = [
+        {"t_ns": 1 * MS, "port": "spi0.0", "kind": "spi", "tx": "02", "rx": "00"},
+        {"t_ns": 2 * MS, "port": "spi0.0", "kind": "spi", "tx": "00", "rx": "80"},
+        {"t_ns": 3 * MS, "port": "spi0.0", "kind": "spi", "tx": "0300", "rx": "00fd"},
+        {"t_ns": 4 * MS, "port": "spi0.0", "kind": "spi", "tx": "04", "rx": "00"},
+        {"t_ns": 5 * MS, "port": "spi0.0", "kind": "spi", "tx": "00", "rx": "05"},
+    ]
+    ok = [reading(6, device="adns3080", quantity="dx", value=-3), reading(6, device="adns3080", quantity="dy", value=5)]
+    assert rd.check_readings(evs, ok) == []
+
+
+@given(pos=st.integers(-(2**31), 2**31 - 1), serial=st.booleans())
+def test_the_tic_position_is_little_endian(pos, serial):
+    """TIC-VAR-1 / TIC-I2C-1: current position at 0x22, i32 little-endian, in a block read
+    (here max accel + position + velocity from 0x1E, as the mapper's driver reads them)."""
+    block = (1000).to_bytes(4, "little") + pos.to_bytes(4, "little", signed=True) + bytes(4)
+    if serial:
+        evs = [ser(1, "host>dev", [0xA1, 0x1E, 12], port="tic"), ser(3, "dev>host", block, port="tic")]
+    else:
+        evs = [
+            {
+                "t_ns": MS,
+                "port": "i2c",
+                "kind": "i2c",
+                "addr": 14,
+                "msgs": [{"op": "w", "data": "a11e"}, {"op": "r", "data": block.hex()}],
+                "ack": True,
+            }
+        ]
+    assert rd.check_readings(evs, [reading(5, device="tic", value=pos)]) == []
+    big = int.from_bytes(pos.to_bytes(4, "little", signed=True), "big", signed=True)
+    if big != pos:
+        (f,) = rd.check_readings(evs, [reading(5, device="tic", value=big, unit="steps")])
+        assert "big-endian" in f.message
+
+
+# ---------------------------------------------------------------- the schema
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        '{"device": "sfr02", "value": 1, "unit": "cm"}',
+        '{"device": "srf02", "value": 1}',
+        '{"device": "srf02", "value": "12", "unit": "cm"}',
+        '{"device": "srf02", "value": true, "unit": "cm"}',
+        '{"device": "adns3080", "value": 1}',
+        '{"device": "cmps03", "value": 1, "unit": "rad"}',
+        '{"device": "srf02", "value": 1, "unit": "cm", "address": "0xe0"}',
+        '{"device": "tic", "value": 1e999}',
+    ],
+)
+def test_lines_that_name_a_device_but_break_the_schema(text):
+    with pytest.raises(rd.ReadingError):
+        rd.parse_reading(text, 0)
+
+
+@given(st.text(max_size=80))
+def test_any_other_line_is_not_a_reading_or_a_clear_error(text):
+    try:
+        r = rd.parse_reading(text, 0)
+    except rd.ReadingError:
+        return
+    assert r is None or r.device in rd.DEVICES
+
+
+@given(st.dictionaries(st.sampled_from(["device", "value", "unit", "quantity", "x"]), st.integers(), max_size=4))
+def test_json_objects_without_a_known_device_never_crash(obj):
+    try:
+        rd.parse_reading(json.dumps(obj), 0)
+    except rd.ReadingError:
+        pass
+
+
+# ---------------------------------------------------------------- through the emulated rig
+
+
+def test_readings_of_the_emulated_srf02_in_virtual_time(tmp_path):
+    """The serial SRF02 model's reply (fixed target 100 cm) is what a correct driver prints;
+    the driver that prints the reply's bytes swapped is found. The trace is the rig's own."""
+    clock, trace = VirtualClock(), Trace(keep=True)
+    rig = build_rig(clock, trace, target_cm=100.0, options={"tic": False, "cmps03": False, "adns3080": False})
+    ep = rig.serial_endpoints["srf02"]
+    lines, swapped = [], []
+    for i in range(3):
+        ep.host_write(bytes([0, 0x51]))
+        clock.advance_to(clock.now_ns() + 70 * MS)
+        ep.host_write(bytes([0, 0x5E]))
+        clock.advance_to(clock.now_ns() + 10 * MS)
+        reply = ep.take_host_rx()
+        assert len(reply) == 2, i
+        value = reply[0] << 8 | reply[1]
+        lines.append(reading(clock.now_ns() / MS, device="srf02", value=value, unit="cm"))
+        swapped.append(reading(clock.now_ns() / MS, device="srf02", value=reply[1] << 8 | reply[0], unit="cm"))
+        clock.advance_to(clock.now_ns() + 20 * MS)
+    assert abs(lines[0].value - 100) <= 3
+    assert rd.check_readings(trace.events, lines) == []
+    assert len(rd.check_readings(trace.events, swapped)) == 3
+    assert examples(1) >= 1
