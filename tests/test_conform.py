@@ -211,3 +211,26 @@ def test_a_program_over_its_timeout_is_killed_and_fails(tmp_path):
     assert proc.returncode == 1 and "killed after the timeout" in proc.stdout
     summary = json.loads(out.read_text().splitlines()[-1])["summary"]
     assert summary["program"]["timed_out"] is True and summary["wall_s"] < 10
+
+
+def test_serve_with_a_scenario_tours_it_and_records_the_truth(tmp_path):
+    import signal
+
+    trace = tmp_path / "serve.jsonl"
+    proc = subprocess.Popen(
+        [*SONARHIL, "serve", "--scenario", "paper-fig3", "--trace", str(trace)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        for line in proc.stdout:
+            if json.loads(line).get("ready"):
+                break
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    parsed = read_trace(trace)
+    assert parsed.header["rig"]["world"] == {"scenario": "paper-fig3", "tour": "timer", "dwell_ns": 2 * S}
+    assert [e["stop"] for e in parsed.events if e["kind"] == "truth" and e["port"] == "world"] == [0]

@@ -213,7 +213,7 @@ def test_adns_deltas_are_signed_counts(dx, dy):
     """ADNS-MOT-2: 8-bit two's complement; a DUT that forgets the sign prints dx + 256."""
     ev, rx = adns_burst(5, dx, dy)
     evs = [{**ev, "rx": rx.hex()}]
-    ok = [reading(6, device="adns3080", quantity="dx", value=dx), reading(6, device="adns3080", quantity="dy", value=dy)]
+    ok = [reading(6, device="adns3080", quantity=q, value=v) for q, v in (("dx", dx), ("dy", dy))]
     assert rd.check_readings(evs, ok) == []
     if dx < 0:
         (f,) = rd.check_readings(evs, [reading(6, device="adns3080", quantity="dx", value=dx + 256)])
@@ -228,7 +228,7 @@ def test_adns_register_reads_split_over_two_transfers():
         {"t_ns": 4 * MS, "port": "spi0.0", "kind": "spi", "tx": "04", "rx": "00"},
         {"t_ns": 5 * MS, "port": "spi0.0", "kind": "spi", "tx": "00", "rx": "05"},
     ]
-    ok = [reading(6, device="adns3080", quantity="dx", value=-3), reading(6, device="adns3080", quantity="dy", value=5)]
+    ok = [reading(6, device="adns3080", quantity=q, value=v) for q, v in (("dx", -3), ("dy", 5))]
     assert rd.check_readings(evs, ok) == []
 
 
