@@ -27,6 +27,7 @@ device nothing read yet, and lines that look like readings but break the schema.
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from collections.abc import Iterable, Iterator, Sequence
@@ -442,6 +443,35 @@ def _show(p: Presented) -> str:
     return f"{parts}{unit} (bytes {p.data.hex()}) at {p.t_ns / 1e6:.3f} ms"
 
 
+STALE_LOOKBACK = 64  # how many earlier values of a device a wrong reading is compared with (to call it stale)
+
+
+class _Index:
+    """The presented values by (device, quantity, address, port) filter, each in time order
+    with its times, built once per filter: a reading finds its candidates by bisection."""
+
+    def __init__(self, presented: list[Presented]) -> None:
+        self.presented = presented
+        self._lists: dict[tuple[Any, ...], tuple[list[Presented], list[int]]] = {}
+
+    def upto(self, r: Reading) -> tuple[list[Presented], int]:
+        """(the values of r's device and quantity that r's address/port allow, how many of
+        them were presented at or before r's line)."""
+        key = (r.device, r.quantity, r.address, r.port)
+        if key not in self._lists:
+            ps = [
+                p
+                for p in self.presented
+                if p.device == r.device
+                and p.quantity == r.quantity
+                and (r.address is None or p.address == r.address)
+                and (r.port is None or p.port == r.port)
+            ]
+            self._lists[key] = (ps, [p.t_ns for p in ps])
+        ps, times = self._lists[key]
+        return ps, bisect.bisect_right(times, r.t_ns)
+
+
 def check_readings(
     events: Iterable[Event], readings: Iterable[Reading], *, lag_ns: int = DEFAULT_LAG_NS
 ) -> list[ReadingFinding]:
@@ -449,24 +479,18 @@ def check_readings(
 
     A reading matches the latest value the device presented before the line was seen, or
     one presented later than the value the previous line of that device matched and at
-    most ``lag_ns`` before the line (the DUT read again before its line reached us)."""
-    presented = presented_values(events)
+    most ``lag_ns`` before the line (the DUT read again before its line reached us). A
+    reading that matches neither is stale when it matches one of the STALE_LOOKBACK values
+    before, else wrong."""
+    index = _Index(presented_values(events))
     out: list[ReadingFinding] = []
     last_match: dict[tuple[str, str], int] = {}
     for r in readings:
         key = (r.device, r.quantity)
-        cands = [
-            p
-            for p in presented
-            if p.device == r.device
-            and p.quantity == r.quantity
-            and p.t_ns <= r.t_ns
-            and (r.address is None or p.address == r.address)
-            and (r.port is None or p.port == r.port)
-        ]
+        ps, n = index.upto(r)
         evidence: dict[str, Any] = {"line": r.text, "lineno": r.lineno}
         fact = FACTS[r.device]
-        if not cands:
+        if n == 0:
             out.append(
                 ReadingFinding(
                     r.t_ns,
@@ -477,15 +501,19 @@ def check_readings(
                 )
             )
             continue
-        latest, since = cands[-1], last_match.get(key, -1)
-        recent = [p for p in cands if p.t_ns >= since and r.t_ns - p.t_ns <= lag_ns] + [latest]
-        hit = next((p for p in reversed(recent) if matches(r, p)), None)
+        latest, since = ps[n - 1], last_match.get(key, -1)
+        recent = [latest]
+        for i in range(n - 2, -1, -1):
+            if ps[i].t_ns < since or r.t_ns - ps[i].t_ns > lag_ns:
+                break
+            recent.append(ps[i])
+        hit = next((p for p in recent if matches(r, p)), None)
         if hit is not None:
             last_match[key] = hit.t_ns
             continue
         evidence.update(device_value=latest.values, device_unit=latest.unit, device_t_ns=latest.t_ns)
         evidence["bytes"] = latest.data.hex()
-        older = next((p for p in reversed(cands) if matches(r, p)), None)
+        older = next((p for p in reversed(ps[max(0, n - 1 - STALE_LOOKBACK) : n - 1]) if matches(r, p)), None)
         if older is not None:
             message = (
                 f"stale {r.device} {r.quantity}: the line ({r.text}) is what the device presented at "

@@ -234,3 +234,33 @@ def test_serve_with_a_scenario_tours_it_and_records_the_truth(tmp_path):
     parsed = read_trace(trace)
     assert parsed.header["rig"]["world"] == {"scenario": "paper-fig3", "tour": "timer", "dwell_ns": 2 * S}
     assert [e["stop"] for e in parsed.events if e["kind"] == "truth" and e["port"] == "world"] == [0]
+
+
+def test_fail_on_counts_severities_and_the_junit_report_follows_it(tmp_path):
+    """--fail-on error: a warning alone passes (it is the rule's system-out in JUnit);
+    --fail-on warning: it fails; a finding without a severity counts as an error."""
+    from sonarhil import conform as c
+
+    class Old:  # a finding from before rules had severities
+        def as_dict(self):
+            return {"rule": "srf02-serial-wait", "t_ns": 5, "port": "srf02", "message": "early"}
+
+    warning = {"rule": "readings-match-device", "severity": "warning", "message": "w", "t_ns": 1, "port": "stdout"}
+    warning |= {"fact": "", "evidence": {}}
+    v = c.Verdict(["p"], 0, False, 1.0, 10, None, None, findings=[warning])
+    assert not v.failed and v.summary()["by_severity"] == {"error": 0, "warning": 1, "info": 0}
+    c.write_junit(v, str(tmp_path / "a.xml"))
+    root = ET.parse(tmp_path / "a.xml").getroot()
+    (case,) = [x for x in root.iter("testcase") if x.get("name") == "readings-match-device"]
+    assert root.get("failures") == "0" and case.find("system-out").text.endswith("[warning] w")
+    v.fail_on = "warning"
+    assert v.failed
+    c.write_junit(v, str(tmp_path / "b.xml"))
+    assert ET.parse(tmp_path / "b.xml").getroot().get("failures") == "1"
+    old = c.normalise(Old())
+    assert old["severity"] == "error" and old["fact"] == "" and old["evidence"] == {}
+    v = c.Verdict(["p"], 0, False, 1.0, 10, None, None, findings=[old])
+    assert v.failed
+    c.write_json(v, str(tmp_path / "o.jsonl"))
+    rows = [json.loads(x) for x in (tmp_path / "o.jsonl").read_text().splitlines()]
+    assert rows[0]["rule"] == "srf02-serial-wait" and rows[-1]["summary"]["failed"] is True
