@@ -137,3 +137,36 @@ def test_a_stamp_from_the_future_is_taken_as_now(pty_served):
     assert ask(server, 4, wire.OP_WRITE, wire.encode_write(os.getpid(), bridge.path, future, b"\x00\x5d")) == 0
     (ev,) = host_writes(trace.events)
     assert ev["t_ns"] <= bridge.endpoint.clock.now_ns()
+
+
+def test_an_older_server_that_refuses_write_gets_the_bytes_through_the_pty(pty_served):
+    """A server of wire version 3 answers WRITE with EPROTONOSUPPORT: the shim writes the bytes
+    into the pty as before (stamped when read), and the driver still gets its range."""
+    bridge, server, trace = pty_served
+    server._write = lambda conn, payload: (errno.EPROTONOSUPPORT, b"")
+    _t1, _t2, reply = run_driver(server.client_env(), bridge.path)
+    assert len(reply) == 2 and bridge.stamped_bytes == 0
+    assert [e["data"] for e in host_writes(trace.events)] == ["0051", "005e"]
+
+
+OPOST_CLIENT = textwrap.dedent("""
+    import os, sys, termios, time
+    fd = os.open(sys.argv[1], os.O_RDWR | os.O_NOCTTY)
+    attrs = termios.tcgetattr(fd)
+    attrs[1] |= termios.OPOST | termios.ONLCR
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    os.write(fd, b"\\x00\\n")
+    time.sleep(0.1)
+    os.close(fd)
+""")
+
+
+def test_with_output_processing_on_the_kernel_gets_the_bytes(pty_served):
+    """OPOST|ONLCR: the kernel turns the newline into CR LF, so the shim leaves the write to it."""
+    bridge, server, trace = pty_served
+    subprocess.run([sys.executable, "-c", OPOST_CLIENT, bridge.path], env=server.client_env(), timeout=30, check=True)
+    deadline = time.monotonic() + 5
+    while len("".join(e["data"] for e in host_writes(trace.events))) < 6 and time.monotonic() < deadline:
+        time.sleep(0.01)  # the bridge's thread reads the pty
+    assert bridge.stamped_bytes == 0
+    assert "".join(e["data"] for e in host_writes(trace.events)) == "000d0a"
