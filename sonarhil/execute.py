@@ -31,13 +31,14 @@ from emulators.session import DEFAULT_DWELL_NS
 from emulators.world.scenario import Scenario, available_scenarios, load_scenario
 from sonarhil.options import BENCH_HELP, HelpFormatter, add_rig_options
 
-WORLD_HELP = """--scenario NAME|PATH replaces the fixed target with a world: a scenario file (docs/world.md) or
-an embedded one ({}). The robot stands at each stop for {:g} s, then drives to the next (turn,
-straight, turn at the scenario's speeds) until the last stop: the SRF02 sees the walls along
-the Tic's shaft (your program's Tic commands turn it), the CMPS03 turns with the robot, the
-ADNS-3080 sees the floor move (its deltas overflow if you poll too slowly). The world's truth
-(every ping's true distance and whether the shaft moved, every stop and departure) is in the
-trace. --target-cm and --scenario exclude each other.
+WORLD_HELP = """\
+--scenario NAME|PATH replaces the fixed target with a world: a scenario file (docs/world.md)
+or an embedded one ({}). The robot stands at each stop for {:g} s, then
+drives to the next (turn, straight, turn, at the scenario's speeds) until the last stop: the
+SRF02 sees the walls along the Tic's shaft (your program's Tic commands turn it), the CMPS03
+turns with the robot, the ADNS-3080 sees the floor move (its deltas overflow if you poll too
+slowly). The world's truth (every ping's true distance and whether the shaft moved, every
+stop and departure) is in the trace. --target-cm and --scenario exclude each other.
 """.format(", ".join(available_scenarios()), DEFAULT_DWELL_NS / 1e9)
 
 
