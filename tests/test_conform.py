@@ -264,3 +264,43 @@ def test_fail_on_counts_severities_and_the_junit_report_follows_it(tmp_path):
     c.write_json(v, str(tmp_path / "o.jsonl"))
     rows = [json.loads(x) for x in (tmp_path / "o.jsonl").read_text().splitlines()]
     assert rows[0]["rule"] == "srf02-serial-wait" and rows[-1]["summary"]["failed"] is True
+
+
+SWEEPER = textwrap.dedent("""
+    import os, sys, time
+    tic = os.open(sys.argv[2], os.O_RDWR | os.O_NOCTTY)
+    os.write(tic, bytes.fromhex(sys.argv[3]))  # exit safe start, energize, fast, target
+    time.sleep(0.2)  # the shaft is turning now
+    import serial
+    p = serial.Serial(sys.argv[1], 9600, stopbits=2, timeout=0.5)
+    for _ in range(3):
+        p.write(bytes([0, 0x54]))  # ranging with send-back, while the shaft turns
+        print(p.read(2).hex(), flush=True)
+""")
+
+
+def test_ranging_while_the_program_turns_the_shaft_is_found_from_the_worlds_truth(tmp_path):
+    """The Tic's shaft is the program's (serial commands on {tic_tty}); the world's ping truth
+    says it moved (the still-while-ranging rules; docs/devices/srf02.md SRF02-GEN-1)."""
+    dut = tmp_path / "sweeper.py"
+    dut.write_text(SWEEPER)
+    cmds = b"".join(
+        (
+            tic.encode_compact(tic.EXIT_SAFE_START),
+            tic.encode_compact(tic.ENERGIZE),
+            tic.encode_compact(tic.SET_MAX_ACCEL, 4_000_000),
+            tic.encode_compact(tic.SET_MAX_SPEED, 20_000_000),
+            tic.encode_compact(tic.SET_TARGET_POSITION, 100_000),
+        )
+    )
+    out = tmp_path / "o.jsonl"
+    proc = subprocess.run(
+        [*SONARHIL, "conform", "--json", str(out), "--", sys.executable, str(dut), "{srf02_tty}", "{tic_tty}"]
+        + [cmds.hex()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    rules = [json.loads(x).get("rule") for x in out.read_text().splitlines()]
+    assert any(r and "still-while-ranging" in r for r in rules), rules
