@@ -87,6 +87,8 @@ static int held_transact(int s, const uint8_t *req, size_t len, uint8_t op, uint
 /* One request (head, the path, data) on the process's held report connection, its answer awaited
  * at most the timeout. The server's status; SERIAL_NOT_SENT when it never reached a server (none
  * to connect to), SERIAL_NO_ANSWER when it may have (sent, no answer in time). Keeps errno. */
+#define SERIAL_STACK_REQ 768  /* requests up to this size are built on the stack */
+#define SERIAL_STACK_DATA 256 /* writes up to this size are copied on the stack */
 #define SERIAL_NOT_SENT (-2)
 #define SERIAL_NO_ANSWER (-1)
 static int serial_request(uint8_t op, uint8_t version, int idx, const uint8_t *head, size_t head_len,
@@ -94,7 +96,9 @@ static int serial_request(uint8_t op, uint8_t version, int idx, const uint8_t *h
     int saved = errno, result = SERIAL_NOT_SENT;
     const char *path = serial_paths[idx];
     size_t plen = strlen(path), len = head_len + plen + data_len;
-    uint8_t *req = malloc(REQ_HDR + len);
+    uint8_t small[SERIAL_STACK_REQ]; /* a usual request (a few bytes of a command) needs no malloc: a
+                                      * signal handler may write() to a served pty (write is async-signal-safe) */
+    uint8_t *req = REQ_HDR + len <= sizeof small ? small : malloc(REQ_HDR + len);
     if (!req) {
         errno = saved;
         return result;
@@ -137,7 +141,7 @@ static int serial_request(uint8_t op, uint8_t version, int idx, const uint8_t *h
     }
     pthread_mutex_unlock(&held_mu);
     shim_restore_signals(&old);
-    free(req);
+    if (req != small) free(req);
     errno = saved;
     return result;
 }
@@ -158,9 +162,10 @@ ssize_t serial_write(int fd, const void *buf, size_t count, int *handled) {
         return 0;
     }
     size_t n = count > WRITE_MAX ? WRITE_MAX : count;
-    uint8_t *data = malloc(n);
+    uint8_t small[SERIAL_STACK_DATA];
+    uint8_t *data = n <= sizeof small ? small : malloc(n);
     if (!data || copy_in(data, buf, n)) { /* a bad buffer: the real write() gives EFAULT */
-        free(data);
+        if (data != small) free(data);
         errno = saved;
         return 0;
     }
@@ -170,7 +175,7 @@ ssize_t serial_write(int fd, const void *buf, size_t count, int *handled) {
     put16(head + 6, 0);
     put64(head + 8, (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec);
     int st = serial_request(OP_WRITE, WIRE_VERSION_WRITE, idx, head, sizeof head, data, n);
-    free(data);
+    if (data != small) free(data);
     errno = saved;
     if (st == 0 || st == SERIAL_NO_ANSWER) { /* on the line (or maybe: never send them twice) */
         *handled = 1;

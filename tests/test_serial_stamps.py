@@ -170,3 +170,23 @@ def test_with_output_processing_on_the_kernel_gets_the_bytes(pty_served):
         time.sleep(0.01)  # the bridge's thread reads the pty
     assert bridge.stamped_bytes == 0
     assert "".join(e["data"] for e in host_writes(trace.events)) == "000d0a"
+
+
+def test_a_longer_write_is_stamped_whole(pty_served):
+    """300 bytes (more than the shim's stack buffer): one WRITE, all bytes on the line in order."""
+    bridge, server, trace = pty_served
+    data = bytes(range(256)) + bytes(44)
+    client = (
+        "import os, sys; fd = os.open(sys.argv[1], os.O_RDWR | os.O_NOCTTY); "
+        "print(os.write(fd, bytes.fromhex(sys.argv[2])))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", client, bridge.path, data.hex()],
+        env=server.client_env(),
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=True,
+    )
+    assert out.stdout.strip() == "300" and bridge.stamped_bytes == 300
+    assert "".join(e["data"] for e in host_writes(trace.events)) == data.hex()
