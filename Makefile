@@ -16,7 +16,7 @@ $(BIN)/.installed: pyproject.toml
 install: $(BIN)/.installed
 
 run: install
-	$(BIN)/sonarhil run --out out/run
+	$(BIN)/sonarhil run   # writes out/arena-grid/ (out/SCENARIO-METHOD)
 
 test: install
 	$(BIN)/python -m pytest

@@ -36,10 +36,12 @@ localization drift), the acquisition counts and the compass calibration;
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
-from collections.abc import Sequence
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,13 +49,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mapper.localization import wrap180
-from mapper.mapping import Canvas, Pose, make_builder, rotate
-from mapper.render import render
+from mapper.mapping import Canvas, MapBuilder, Pose, make_builder, rotate
+from mapper.render import Panel, View, map_image, render_figure
 
 if TYPE_CHECKING:
     from mapper.mission import Calibration, MissionResult
 
 NS_PER_S = 1_000_000_000
+
+
+def heading180(deg: float) -> float:
+    """A heading in (-180, 180] (report.json's convention: 180, never -180)."""
+    return -((-float(deg) + 180.0) % 360.0 - 180.0)
 
 
 def world_to_map(start: Sequence[float], x, y):
@@ -229,8 +236,8 @@ def accuracy(
         per_stop.append(
             {
                 "stop": i,
-                "est": [round(e.x_cm, 2), round(e.y_cm, 2), round(e.theta_deg, 2)],
-                "true": [round(t.x_cm, 2), round(t.y_cm, 2), round(t.theta_deg, 2)],
+                "est": [round(e.x_cm, 2), round(e.y_cm, 2), heading180(round(e.theta_deg, 2))],
+                "true": [round(t.x_cm, 2), round(t.y_cm, 2), heading180(round(t.theta_deg, 2))],
                 "err_cm": round(err, 2),
                 "err_deg": round(derr, 2),
             }
@@ -294,6 +301,7 @@ class Evaluation:
     arrays: dict[str, np.ndarray]
     true_poses: list[Pose]  # map frame
     truth_walls: np.ndarray  # map frame
+    frame: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the robot's true start pose in the world
 
 
 def evaluate_mission(
@@ -358,7 +366,7 @@ def evaluate_mission(
             "canvas_cm": np.array(canvas.size_cm),
         }
     )
-    return Evaluation(report, arrays, true_map, walls_map)
+    return Evaluation(report, arrays, true_map, walls_map, tuple(float(v) for v in true_world[0]))
 
 
 def compass_report(calibration: Calibration | None, truth: MissionTruth) -> dict[str, Any]:
@@ -392,19 +400,90 @@ def compass_report(calibration: Calibration | None, truth: MissionTruth) -> dict
     }
 
 
-def write_outputs(outdir: str | Path, result: MissionResult, evaluation: Evaluation) -> None:
-    """map.npz, map.png and report.json into ``outdir`` (docs/mapper.md, "Outputs")."""
-    outdir = Path(outdir)
-    builder = result.builder
-    np.savez_compressed(outdir / "map.npz", **evaluation.arrays)
-    render(
-        outdir / "map.png",
-        builder.canvas,
-        builder.occupied(),
-        builder.free(),
-        result.est_poses,
-        evaluation.true_poses,
-        truth_walls=evaluation.truth_walls,
-        probability=builder.probability() if hasattr(builder, "probability") else None,
+def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Write through ``.NAME.part`` beside ``path`` and rename it into place (os.replace), so a
+    reader sees the old file or the whole new one, never half of one."""
+    tmp = path.with_name(f".{path.name}.part")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _panel(builder: MapBuilder, est: Sequence[Pose], title: str) -> Panel:
+    probability = builder.probability() if hasattr(builder, "probability") else None
+    return Panel(map_image(builder.occupied(), builder.free(), probability), title, est, probability is not None)
+
+
+def figure_title(report: dict[str, Any], methods: Sequence[str]) -> str:
+    """The figure's title from report.json's fields: scenario, method(s), seed, stops, status."""
+    status = "" if report.get("status", "complete") == "complete" else f" ({report['status']})"
+    return (
+        f"{report.get('scenario', '?')}: {' and '.join(methods)} map{'s' if len(methods) > 1 else ''}, "
+        f"seed {report.get('seed', '?')}, {report.get('stops', 0)} stops{status}, cell {report.get('cell_cm', 0):g} cm"
     )
-    (outdir / "report.json").write_text(json.dumps(evaluation.report, indent=2) + "\n")
+
+
+def panel_title(method: str, report: dict[str, Any] | None) -> str:
+    if not report or "walls" not in report:
+        return f"{method} map"
+    return (
+        f"{method} map: walls P {report['walls']['precision']:.2f} R {report['walls']['recall']:.2f}, "
+        f"free IoU {report['free']['iou']:.2f}"
+    )
+
+
+def write_outputs(
+    outdir: str | Path,
+    result: MissionResult,
+    evaluation: Evaluation,
+    *,
+    north_deg: float | None = None,
+    compare: dict[str, tuple[MapBuilder, dict[str, Any] | None]] | None = None,
+    started: float | None = None,
+) -> list[str]:
+    """map.npz, map.png, compare.png (with ``compare``: method -> (builder, its accuracy) of
+    the same sweeps and poses, drawn side by side) and report.json into ``outdir``
+    (docs/mapper.md, "Outputs"), each written atomically, report.json last. ``started``: the
+    run's ``time.perf_counter()`` at its start, so ``wall_s`` covers the whole run, outputs
+    included. Returns the names written."""
+    import time
+
+    outdir = Path(outdir)
+    report = evaluation.report
+    builder = result.builder
+    method = result.config.method
+
+    def savez(tmp: Path) -> None:
+        with tmp.open("wb") as f:
+            np.savez_compressed(f, **evaluation.arrays)
+
+    _atomic(outdir / "map.npz", savez)
+    view = View(
+        builder.canvas,
+        evaluation.frame,
+        figure_title(report, [method]),
+        evaluation.truth_walls,
+        evaluation.true_poses,
+        north_deg,
+    )
+    written = ["map.npz", "map.png"]
+    own = _panel(builder, result.est_poses, panel_title(method, report))
+    _atomic(outdir / "map.png", lambda tmp: render_figure(tmp, [own], view))
+    if compare:
+        panels = [
+            own if name == method else _panel(b, result.est_poses, panel_title(name, r))
+            for name, (b, r) in compare.items()
+        ]
+        both = dataclasses.replace(view, title=figure_title(report, list(compare)))
+        _atomic(outdir / "compare.png", lambda tmp: render_figure(tmp, panels, both))
+        written.append("compare.png")
+    if started is not None:
+        wall_s = time.perf_counter() - started
+        sim_s = report["time"]["sim_s"]
+        report["time"]["wall_s"] = round(wall_s, 3)
+        report["time"]["sim_per_wall"] = round(sim_s / wall_s, 2) if wall_s > 0 else None
+    _atomic(outdir / "report.json", lambda tmp: tmp.write_text(json.dumps(report, indent=2) + "\n"))
+    written.append("report.json")
+    return written

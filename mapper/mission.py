@@ -148,6 +148,16 @@ class MissionResult:
     sim_ns: int
 
 
+class MissionInterrupted(Exception):
+    """The tour was stopped by a KeyboardInterrupt (SIGINT, or a signal the caller turns into
+    one) between or inside its steps; ``partial`` is what it had done: the stops swept so far,
+    their poses and the map they make (a sweep cut short may be in the map, not in ``stops``)."""
+
+    def __init__(self, partial: MissionResult) -> None:
+        super().__init__(f"interrupted after {len(partial.stops)} stop(s)")
+        self.partial = partial
+
+
 def run_mission(
     ports: HostPorts,
     clock: HostClock,
@@ -171,25 +181,32 @@ def run_mission(
     stops: list[StopData] = []
     moves: list[MoveData] = []
     est: list[Pose] = []
-    if progress:
-        progress(0, n)
-    acq.setup()
-    calibration = _calibrate_compass(acq, compass, dr.mount, operator, observer) if config.calibrate else None
-    for i in range(n):
-        if i > 0:
-            moves.append(acq.move(operator.start_move))
-        stop = acq.sweep()
-        if i == 0:
-            pose = dr.start(stop.bearing_deg)
-        else:
-            m = moves[-1]
-            pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg)
-        builder.integrate(stop.sweep, pose)
-        observer.swept(i, stop.t_ns, (pose.x_cm, pose.y_cm, pose.theta_deg), stop.raw_cm, stop.bearing_deg)
-        stops.append(stop)
-        est.append(pose)
+    calibration: Calibration | None = None
+    try:
         if progress:
-            progress(i + 1, n)
+            progress(0, n)
+        acq.setup()
+        calibration = _calibrate_compass(acq, compass, dr.mount, operator, observer) if config.calibrate else None
+        for i in range(n):
+            if i > 0:
+                moves.append(acq.move(operator.start_move))
+            stop = acq.sweep()
+            if i == 0:
+                pose = dr.start(stop.bearing_deg)
+            else:
+                m = moves[-1]
+                pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg)
+            builder.integrate(stop.sweep, pose)
+            stops.append(stop)
+            est.append(pose)
+            observer.swept(i, stop.t_ns, (pose.x_cm, pose.y_cm, pose.theta_deg), stop.raw_cm, stop.bearing_deg)
+            if progress:
+                progress(i + 1, n)
+    except KeyboardInterrupt as exc:
+        partial = MissionResult(
+            config, builder, est, stops, moves[: max(0, len(stops) - 1)], calibration, clock.now_ns()
+        )
+        raise MissionInterrupted(partial) from exc
     return MissionResult(config, builder, est, stops, moves, calibration, clock.now_ns())
 
 

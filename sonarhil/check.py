@@ -15,7 +15,7 @@ from sonarhil.options import HelpFormatter
 DESCRIPTION = """\
 Check a recorded trace against the conformance rules: the timing, framing and protocol rules a
 driver must respect with these devices (each rule cites its device fact in docs/devices/). A
-trace comes from sonarhil run (out/run/trace.jsonl), sonarhil serve --trace or sonarhil exec
+trace comes from sonarhil run (out/arena-grid/trace.jsonl), sonarhil serve --trace or sonarhil exec
 --trace, or from a capture of real hardware in the same format (docs/trace.md).
 
 Prints a table of the findings (time, port, rule, what happened), or one JSON object a line
@@ -24,7 +24,7 @@ cut short (a recording that was killed) is left out and noted."""
 
 EPILOG = """\
 examples:
-  sonarhil check out/run/trace.jsonl
+  sonarhil check out/arena-grid/trace.jsonl
   sonarhil check run.jsonl --rule srf02-i2c-wait --json
   sonarhil check --list                          the rules, one a line"""
 

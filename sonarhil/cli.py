@@ -31,10 +31,10 @@ is recorded in a trace, and conformance rules check traces."""
 
 EPILOG = """\
 examples:
-  sonarhil run                                  map the embedded arena into out/run/
+  sonarhil run                                  map the embedded arena into out/arena-grid/
   sonarhil serve --bench bench.toml             serve the devices until Ctrl-C
   sonarhil exec -- i2cdetect -y {i2c_bus}       run one program against the devices
-  sonarhil check out/run/trace.jsonl            check a recorded trace
+  sonarhil check out/arena-grid/trace.jsonl            check a recorded trace
   sonarhil COMMAND --help                       what a command does, its options and defaults
 
 exit status: 0 done; 1 findings (check, golden); 2 a usage error or a refused input

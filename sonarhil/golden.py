@@ -18,9 +18,14 @@ from sonarhil.options import HelpFormatter
 DESCRIPTION = """\
 Check the golden traces: re-record each golden session (a fixed driver program against the
 emulators, in virtual time, with a fixed seed) and compare it with its committed trace in
-traces/, event by event. Exit status: 0 all equal, 1 a difference (the first differing event is
-shown) or a missing trace. With --update, re-record and overwrite the traces on purpose (after
-changing an emulator's behaviour); review the change with git diff traces/."""
+traces/, event by event. With --update, re-record and overwrite the traces on purpose (after
+changing an emulator's behaviour); review the change with git diff traces/.
+
+The traces live in a source checkout's traces/: an installed copy (pip install) has none, so
+there golden refuses with exit 2 unless --dir DIR names a directory of traces.
+
+Exit status: 0 all equal, 1 a difference (the first differing event is shown) or a missing
+trace, 2 outside a checkout without --dir."""
 
 EPILOG = """\
 examples:
@@ -41,5 +46,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def in_checkout() -> bool:
+    """Whether the default traces/ is a source checkout's (an installed wheel has none)."""
+    return golden.DEFAULT_DIR.is_dir() and (golden.DEFAULT_DIR.parent / "pyproject.toml").is_file()
+
+
 def run(args: argparse.Namespace) -> int:
+    if not args.list and args.dir is None and not in_checkout():
+        raise ValueError(
+            "the golden traces belong to a source checkout (traces/ beside pyproject.toml), and this sonarhil "
+            f"is an installed copy ({golden.DEFAULT_DIR.parent}); run it in a checkout, or give --dir DIR"
+        )
     return golden.run(args)

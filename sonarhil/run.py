@@ -2,7 +2,7 @@
 
     sonarhil run [SCENARIO] [--scenario NAME|PATH] [--out DIR] [--seed N]
                  [--method grid|paper] [--cell-cm CM] [--stops N] [--no-calibrate]
-                 [--realtime] [--no-progress]
+                 [--compare] [--realtime] [--no-progress]
 
 Builds the world from the scenario (default: the embedded ``arena``), the rig of emulated
 devices sensing it, and opens the ports as a user's program would: pyserial URLs
@@ -16,7 +16,10 @@ start heading (``--no-calibrate`` skips it). In virtual time (the default) the r
 deterministic and far faster than real time; ``--realtime`` runs the same stack on the
 wall clock, with the two serial devices behind real ptys (pyserial opens /dev/pts/N).
 
-Writes into ``--out``: map.png, map.npz, trace.jsonl, report.json (see docs/mapper.md).
+Writes into ``--out`` (default ``out/<scenario>-<method>/``): map.png, map.npz, trace.jsonl,
+report.json, with ``--compare`` compare.png (see docs/mapper.md). An earlier run's files there
+are removed first and each file is written whole (sonarhil/run_outputs.py); SIGINT or SIGTERM
+stop the tour where it is, write what it mapped with ``"status": "interrupted"`` and exit 130.
 The pieces: emulators/session.py (world, rig, trace, ports, the operator and observer),
 mapper/mission.py (the tour), mapper/evaluation.py (the report and the outputs).
 """
@@ -24,17 +27,23 @@ mapper/mission.py (the tour), mapper/evaluation.py (the report and the outputs).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import re
+import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from emulators.clock import NS_PER_S
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import load_scenario
-from mapper.evaluation import MissionTruth, evaluate_mission, write_outputs
-from mapper.mapping import METHODS
-from mapper.mission import SRF02_MAX_CM, MissionConfig, run_mission
+from mapper.evaluation import MissionTruth, accuracy, evaluate_mission, write_outputs
+from mapper.mapping import METHODS, MapBuilder, make_builder
+from mapper.mission import SRF02_MAX_CM, MissionConfig, MissionInterrupted, MissionResult, run_mission
 from sonarhil import options
 from sonarhil.options import HelpFormatter
+from sonarhil.run_outputs import RunDirectory, interrupted_report, interrupts_as_keyboard_interrupt, signals_deferred
 
 
 def _prepare_out(out: str) -> Path:
@@ -93,16 +102,22 @@ By default the run is in virtual time: deterministic (same seed, same trace, byt
 and far faster than real time. --realtime runs the same stack on the wall clock, with the two
 serial devices behind real ptys.
 
-Writes into the output directory: map.png (the map, the true walls, the true and estimated
-paths), map.npz (the map arrays), trace.jsonl (every byte on every port) and report.json (wall
-precision and recall within 5 cm, free-space IoU, pose error per stop, simulated and wall time).
+Writes into the output directory (default out/SCENARIO-METHOD/, e.g. out/arena-grid/): map.png
+(the map in the scenario's frame, axes in metres, with the true walls, the true and estimated
+paths, a legend, a scale bar and magnetic north), map.npz (the map arrays), trace.jsonl (every
+byte on every port) and report.json ("status": "complete", wall precision and recall within
+5 cm, free-space IoU, pose error per stop, simulated and wall time); with --compare also
+compare.png, the grid and paper maps of the same sweeps side by side. An earlier run's files
+in that directory are removed first. Ctrl-C (SIGINT) or SIGTERM stops the tour where it is:
+what was mapped so far is written, report.json says "status": "interrupted", exit status 130.
 Embedded scenarios: arena (5 rooms, doorways, rubble, a glossy floor, 24 stops; the default)
 and paper-fig3 (the paper's Fig. 3: three sweeps). A scenario file is TOML (docs/world.md)."""
 
 EPILOG = """\
 examples:
-  sonarhil run                                   the embedded arena, into out/run/
+  sonarhil run                                   the embedded arena, into out/arena-grid/
   sonarhil run paper-fig3 --method paper         the paper's Fig. 3 with the paper's algorithm
+  sonarhil run paper-fig3 --compare              and its grid and paper maps side by side
   sonarhil run my-arena.toml --out out/mine --seed 3
   sonarhil run --stops 2 --no-calibrate          a quick look: two stops, no compass calibration
   sonarhil run --realtime                        the same over real ptys, in wall time"""
@@ -126,7 +141,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--scenario", dest="scenario_opt", metavar="NAME|PATH", default=None, help="the same, as an option"
     )
-    parser.add_argument("--out", default="out/run", metavar="DIR", help="output directory (default: out/run)")
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output directory (default: out/SCENARIO-METHOD, e.g. out/arena-grid); an earlier run's outputs "
+        "there are removed first",
+    )
     parser.add_argument(
         "--seed",
         type=options.seed,
@@ -162,11 +183,50 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--realtime", action="store_true", help="run on the wall clock, the serial devices on real ptys"
     )
+    parser.add_argument(
+        "--compare",
+        action="store_true",
+        help="also draw compare.png: the grid and the paper map of this run's sweeps side by side",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     parser.set_defaults(func=run)
 
 
+def default_out(scenario: str, method: str) -> Path:
+    """out/<scenario>-<method>/: runs of different scenarios or methods never share a directory."""
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", scenario).strip("._") or "scenario"
+    return Path("out") / f"{safe}-{method}"
+
+
+def _other_maps(result: MissionResult, truth: MissionTruth) -> dict[str, tuple[MapBuilder, dict[str, Any] | None]]:
+    """--compare: every method's map of the same sweeps at the same estimated poses, with its accuracy."""
+    maps: dict[str, tuple[MapBuilder, dict[str, Any] | None]] = {}
+    canvas = result.builder.canvas
+    for method in METHODS:
+        if method == result.config.method:
+            maps[method] = (result.builder, None)
+            continue
+        builder = make_builder(method, canvas)
+        for stop, pose in zip(result.stops, result.est_poses):
+            builder.integrate(stop.sweep, pose)
+        acc = None
+        if result.est_poses:
+            acc = accuracy(
+                canvas,
+                builder.occupied(),
+                builder.free(),
+                result.est_poses,
+                truth.stop_poses,
+                truth.walls,
+                sonar_offset_cm=truth.sonar_offset_cm,
+                max_range_cm=SRF02_MAX_CM,
+            )
+        maps[method] = (builder, acc)
+    return maps
+
+
 def run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
     if args.scenario and args.scenario_opt and args.scenario != args.scenario_opt:
         raise ValueError(f"two scenarios given: {args.scenario!r} and --scenario {args.scenario_opt!r}")
     scenario = load_scenario(args.scenario_opt or args.scenario or DEFAULT_SCENARIO)
@@ -179,37 +239,76 @@ def run(args: argparse.Namespace) -> int:
         max_stops=args.stops,
         calibrate=not args.no_calibrate,
     )
-    outdir = _prepare_out(args.out)
-    wall0 = time.perf_counter()
+    outdir = _prepare_out(args.out or str(default_out(scenario.name, args.method)))
+    outputs = RunDirectory(outdir)
+    outputs.clear()  # an earlier run's files go before this run writes any
     header = {"command": "run", "scenario": scenario.name, "method": args.method, "realtime": args.realtime}
-    with MissionSession(
-        scenario, seed=args.seed, realtime=args.realtime, trace_path=outdir / "trace.jsonl", header=header
-    ) as session:
-        progress = None if args.no_progress else _Progress(scenario.name, session.clock)
+    status = "complete"
+    result: MissionResult | None = None
+    truth: dict[str, Any] | None = None
+    seed = args.seed
+    with interrupts_as_keyboard_interrupt():
         try:
-            result = run_mission(
-                session.ports, session.clock, config, session.operator, session.observer, progress=progress
+            with MissionSession(
+                scenario,
+                seed=args.seed,
+                realtime=args.realtime,
+                trace_path=outputs.partial("trace.jsonl"),
+                header=header,
+            ) as session:
+                progress = None if args.no_progress else _Progress(scenario.name, session.clock)
+                try:
+                    result = run_mission(
+                        session.ports, session.clock, config, session.operator, session.observer, progress=progress
+                    )
+                except MissionInterrupted as exc:
+                    result, status = exc.partial, "interrupted"
+                finally:
+                    if progress:
+                        progress.bar.stop()
+                truth = session.truth()
+                seed = session.seed
+        except KeyboardInterrupt:  # while the session started or closed: nothing swept to report
+            status = "interrupted"
+        with signals_deferred() as deferred:  # the outputs are written whole, then a signal counts
+            outputs.commit("trace.jsonl")
+            n = 0 if result is None or truth is None else min(len(result.est_poses), len(truth["stop_poses"]))
+            if result is None or truth is None or n == 0:
+                report = interrupted_report(scenario.name, args.method, seed, started)
+                outputs.write_text("report.json", json.dumps(report, indent=2) + "\n")
+                print(
+                    f"{scenario.name}: interrupted before the first sweep; wrote {outdir}/report.json", file=sys.stderr
+                )
+                return 130
+            result = dataclasses.replace(result, est_poses=result.est_poses[:n], stops=result.stops[:n])
+            truth["stop_poses"] = truth["stop_poses"][:n]
+            meta = {
+                "status": status,
+                "scenario": scenario.name,
+                "method": args.method,
+                "seed": seed,
+                "realtime": args.realtime,
+            }
+            mission_truth = MissionTruth(**truth)
+            evaluation = evaluate_mission(
+                result, mission_truth, meta=meta, wall_s=time.perf_counter() - started, max_range_cm=SRF02_MAX_CM
             )
-        finally:
-            if progress:
-                progress.bar.stop()
-    meta = {"scenario": scenario.name, "method": args.method, "seed": session.seed, "realtime": args.realtime}
-    evaluation = evaluate_mission(
-        result,
-        MissionTruth(**session.truth()),
-        meta=meta,
-        wall_s=time.perf_counter() - wall0,
-        max_range_cm=SRF02_MAX_CM,
-    )
-    write_outputs(outdir, result, evaluation)
+            written = write_outputs(
+                outdir,
+                result,
+                evaluation,
+                north_deg=scenario.north_deg,
+                compare=_other_maps(result, mission_truth) if args.compare else None,
+                started=started,
+            )
     r = evaluation.report
     print(
-        f"{r['scenario']}: {r['stops']} stops, method {r['method']}, "
+        f"{r['scenario']}: {r['stops']} stops{'' if status == 'complete' else ' (interrupted)'}, method {r['method']}, "
         f"walls precision {r['walls']['precision']:.2f} recall {r['walls']['recall']:.2f}, "
         f"free IoU {r['free']['iou']:.2f}, pose error mean {r['pose']['mean_err_cm']:.1f} cm "
         f"max {r['pose']['max_err_cm']:.1f} cm; compass "
         f"{'calibrated' if r['compass']['calibrated'] else 'not calibrated'}; simulated {r['time']['sim_s']:.1f} s "
         f"in {r['time']['wall_s']:.1f} s wall"
     )
-    print(f"wrote {outdir}/map.png, map.npz, trace.jsonl, report.json")
-    return 0
+    print(f"wrote {outdir}/{', '.join(['trace.jsonl', *written])}")
+    return 130 if status == "interrupted" or deferred.fired else 0

@@ -98,10 +98,19 @@ class ShimError(OSError):
     """The shim library is missing and cannot be built."""
 
 
+INSTALLED_LIBRARY = Path(__file__).resolve().parent / LIBRARY_NAME  # where setup.py puts it in a wheel
+
+
 def library_path() -> Path:
-    """Where the LD_PRELOAD library is (``$SONARHIL_PRELOAD_LIB`` overrides)."""
+    """Where the LD_PRELOAD library is: ``$SONARHIL_PRELOAD_LIB`` if set; in a checkout (or an
+    editable install) shim/ beside the packages, built from its sources; in an installed wheel
+    the copy setup.py built into this package."""
     override = os.environ.get("SONARHIL_PRELOAD_LIB")
-    return Path(override) if override else SHIM_DIR / LIBRARY_NAME
+    if override:
+        return Path(override)
+    if not (SHIM_DIR / "shim.h").is_file() and INSTALLED_LIBRARY.is_file():
+        return INSTALLED_LIBRARY
+    return SHIM_DIR / LIBRARY_NAME
 
 
 def shim_sources() -> list[Path]:
