@@ -758,6 +758,43 @@ class StopFile(_Model):
     name: str = ""
 
 
+# [devices.NAME] in a scenario: the settings of the emulated part the world's robot carries
+# (docs/world.md); each field is the device model's config field of the same name
+# (CMPS03Config, SRF02Config, ADNS3080Config). The echo's noise is the world's ([sonar] noise_cm).
+class Cmps03Options(_Model):
+    noise_sigma_deg: _float(0.0, 180.0) | None = None
+    deviation_deg: _float(0.0, 180.0) | None = None
+    deviation_phase_deg: Angle | None = None
+    calibrated_deviation_deg: _float(0.0, 180.0) | None = None
+    calibration_tolerance_deg: _float(0.0, 45.0) | None = None
+
+
+class Srf02Options(_Model):
+    temperature_c: _float(-40.0, 85.0) | None = None
+    busy: Literal["fixed", "echo"] | None = None
+
+
+class Adns3080Options(_Model):
+    min_squal: _int(0, 255) | None = None
+    frame_rate_hz: _int(100, 10_000) | None = None
+
+
+class DevicesFile(_Model):
+    cmps03: Cmps03Options = Cmps03Options()
+    srf02: Srf02Options = Srf02Options()
+    adns3080: Adns3080Options = Adns3080Options()
+
+    def config_fields(self) -> dict[str, dict[str, Any]]:
+        """Per device the model config fields set (unset ones keep the model's default)."""
+        out: dict[str, dict[str, Any]] = {}
+        for device in self.__struct_fields__:
+            opts = getattr(self, device)
+            fields = {k: getattr(opts, k) for k in opts.__struct_fields__ if getattr(opts, k) is not None}
+            if fields:
+                out[device] = fields
+        return out
+
+
 class ScenarioFile(_Model):
     name: str | None = None
     description: str = ""
@@ -770,7 +807,7 @@ class ScenarioFile(_Model):
     robot: RobotFile = RobotFile()
     mounts: MountsFile = MountsFile()
     sonar: SonarFile = SonarFile()
-    devices: dict[str, Any] = {}  # checked by the reader: see docs/world.md
+    devices: DevicesFile = DevicesFile()
     stops: Annotated[list[StopFile], msgspec.Meta(max_length=MAX_STOPS)] = []
 
 
@@ -824,6 +861,8 @@ class RigOptions(_Model):
     )
     srf02_i2c: I2CAddress8 | Annotated[list[I2CAddress8], msgspec.Meta(max_length=16)] = []
     srf02: dict[str, Any] = {}  # SRF02Config fields for every SRF02 (checked by SRF02Config)
+    cmps03_config: dict[str, Any] = {}  # CMPS03Config fields (checked by CMPS03Config)
+    adns3080_config: dict[str, Any] = {}  # ADNS3080Config fields (checked by ADNS3080Config)
     tic: bool = True
     cmps03: bool = True
     adns3080: bool = True

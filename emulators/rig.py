@@ -29,6 +29,8 @@ checked there, a bad one is a `RigError` naming it):
 - ``srf02``: a dict of `SRF02Config` fields for every SRF02 (e.g. ``{"i2c_busy_policy":
   "ack", "busy": "echo"}``; default: the strict defaults);
 - ``tic``, ``cmps03``, ``adns3080``: true / false (default true);
+- ``cmps03_config``, ``adns3080_config``: dicts of `CMPS03Config` / `ADNS3080Config` fields
+  (a scenario's ``[devices.cmps03]`` / ``[devices.adns3080]``; default: the models' defaults);
 - ``tic_serial``: also serve the Tic on a serial endpoint "tic" (default True when the Tic is on);
 - ``drop_errors``: drop characters the device UART received with errors instead of
   delivering them flagged (default False, see emulators.buses.serial_line);
@@ -52,8 +54,8 @@ from emulators.buses.serial_bus import SerialBus
 from emulators.buses.serial_line import SRF02_LINE, TIC_LINE, SerialLine
 from emulators.clock import Clock
 from emulators.config import RigError, RigOptions
-from emulators.devices.adns3080 import ADNS3080
-from emulators.devices.cmps03 import CMPS03
+from emulators.devices.adns3080 import ADNS3080, ADNS3080Config
+from emulators.devices.cmps03 import CMPS03, CMPS03Config
 from emulators.devices.sources import ConstantVelocity, FixedHeading, FixedTarget
 from emulators.devices.srf02 import SRF02I2C, SRF02Config, SRF02Serial
 from emulators.devices.tic import TicController, TicI2C, TicSerial
@@ -116,6 +118,14 @@ def _device_name(devices: dict[str, Any], dev: Any) -> str:
         if d is dev or d is getattr(dev, "inner", None) or d is getattr(dev, "controller", None):
             return name
     return type(dev).__name__
+
+
+def _model_config(model: type, fields: dict[str, Any]) -> Any:
+    """``model(**fields)``, a bad field a `RigError` naming the model."""
+    try:
+        return model(**fields)
+    except (TypeError, ValueError) as exc:
+        raise RigError(f"{model.__name__} fields: {exc}", path=model.__name__) from None
 
 
 def rig_options(options: RigOptions | dict[str, Any] | None) -> RigOptions:
@@ -191,7 +201,9 @@ def build_rig(
 
     # --- CMPS03 compass on I2C 0x60 --------------------------------------------------------
     if opts.cmps03:
-        compass = CMPS03(sources.get("heading") or FixedHeading(), seed=seed)
+        compass = CMPS03(
+            sources.get("heading") or FixedHeading(), seed=seed, config=_model_config(CMPS03Config, opts.cmps03_config)
+        )
         rig.devices["cmps03"] = compass
         compass.attach(rig.i2c_bus)  # follows a Rev 14 address change on the bus
 
@@ -205,7 +217,11 @@ def build_rig(
 
     # --- ADNS-3080 on SPI ----------------------------------------------------------------
     if opts.adns3080:
-        mouse = ADNS3080(sources.get("motion") or ConstantVelocity(), seed=seed)
+        mouse = ADNS3080(
+            sources.get("motion") or ConstantVelocity(),
+            seed=seed,
+            config=_model_config(ADNS3080Config, opts.adns3080_config),
+        )
         rig.devices["adns3080"] = mouse
         rig.spi_devices["adns3080"] = mouse
 

@@ -159,9 +159,16 @@ class MissionSession:
             "heading": self.world.heading_source(),
             "motion": self.world.motion_source(),
         }
-        self.rig = build_rig(
-            self.clock, None, seed=self.seed, sources=sources, options={"tic": True, "cmps03": True, "adns3080": True}
-        )
+        devices = scenario.devices  # [devices.NAME] of the scenario (docs/world.md)
+        options = {
+            "tic": True,
+            "cmps03": True,
+            "adns3080": True,
+            "srf02": devices.get("srf02", {}),
+            "cmps03_config": devices.get("cmps03", {}),
+            "adns3080_config": devices.get("adns3080", {}),
+        }
+        self.rig = build_rig(self.clock, None, seed=self.seed, sources=sources, options=options)
         self.trace = Trace(trace_path, rig={**(header or {}), **self.rig.description}, seed=self.seed, keep=False)
         self.rig.attach_trace(self.trace)
         self.ports = HostPorts(self.rig, self.clock, self.trace, realtime)

@@ -27,7 +27,10 @@ from sonarhil import cli, options, serve
 
 SONARHIL = [sys.executable, "-m", "sonarhil"]
 COMMANDS = list(cli.SUBCOMMANDS)
-ONE_STOP = "[[stops]]\nx_cm = 0\ny_cm = 0\n"
+ONE_STOP = (  # one stop in a room: the smallest scenario that can be right
+    "[[walls]]\nclosed = true\npoints = [[-100, -100], [100, -100], [100, 100], [-100, 100]]\n"
+    "[[stops]]\nx_cm = 0\ny_cm = 0\n"
+)
 PARSER = cli.build_parser()
 
 
@@ -112,7 +115,7 @@ def test_run_help_shows_its_defaults(capsys):
     text = " ".join(help_text(capsys, "run").split())
     for default in (
         "(default: arena)",
-        "(default: out/run)",
+        "(default: out/SCENARIO-METHOD",
         "(default: the scenario's seed, 0 if its file sets none)",
         "(default: grid)",
         "in cm, 1..100 (default: 5)",

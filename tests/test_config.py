@@ -284,16 +284,27 @@ def test_every_file_kind_raises_one_error_family():
         build_rig(VirtualClock(), None, options={"colour": 1})
 
 
-def test_scenario_device_options_are_refused_not_ignored():
-    stops = "\n[[stops]]\nx_cm = 0\ny_cm = 0\n"
-    parse_scenario("[devices.srf02]\n" + stops)  # an empty table says nothing
-    with pytest.raises(ScenarioError) as e:
-        parse_scenario("[devices.srf02]\nnoise_us = 3\n" + stops, "d.toml")
-    assert (e.value.path, e.value.line) == ("devices.srf02.noise_us", 2) and "not supported" in e.value.reason
+def test_scenario_device_tables_name_what_is_wrong():
+    """[devices.NAME] holds the named part's settings (docs/world.md); anything else is refused
+    with the file, line and field (they reach the devices: tests/test_scenario_checks.py)."""
+    stops = BIG_ROOM + "\n[[stops]]\nx_cm = 0\ny_cm = 0\n"
+    assert parse_scenario("[devices.srf02]\n" + stops).devices == {}  # an empty table says nothing
+    sc = parse_scenario("[devices.cmps03]\nnoise_sigma_deg = 2.5\n[devices.srf02]\nbusy = 'echo'\n" + stops)
+    assert sc.devices == {"cmps03": {"noise_sigma_deg": 2.5}, "srf02": {"busy": "echo"}}
+    for text, path, line, why in (
+        ("[devices.srf02]\nnoise_us = 3\n", "devices.srf02.noise_us", 2, "unknown field (known: temperature_c, busy)"),
+        ("[devices.cmps3]\nnoise_sigma_deg = 3\n", "devices.cmps3", 1, "unknown field (known: cmps03, srf02"),
+        ("[devices.cmps03]\nnoise_sigma_deg = -1\n", "devices.cmps03.noise_sigma_deg", 2, "between 0 and 180"),
+        ("[devices.adns3080]\nmin_squal = 300\n", "devices.adns3080.min_squal", 2, "between 0 and 255"),
+    ):
+        with pytest.raises(ScenarioError) as e:
+            parse_scenario(text + stops, "d.toml")
+        assert (e.value.path, e.value.line) == (path, line) and why in e.value.reason, e.value
 
 
 # ---------------------------------------------------------------- round trips: valid file -> model -> values
 
+BIG_ROOM = "[[walls]]\nclosed = true\npoints = [[-1100, -1100], [1100, -1100], [1100, 1100], [-1100, 1100]]\n"
 coords = st.integers(-1000, 1000)
 angles = st.floats(-360, 360, allow_nan=False)
 
@@ -314,7 +325,7 @@ def test_a_valid_scenario_reads_back_its_values(seed, north, cone, rays, speed, 
         for i, (x, y) in enumerate(pts)
     )
     text = (
-        f"name = {json.dumps(name)}\nseed = {seed}\n[magnetic]\nnorth_deg = {north!r}\n"
+        f"name = {json.dumps(name)}\nseed = {seed}\n{BIG_ROOM}\n[magnetic]\nnorth_deg = {north!r}\n"
         f"[sonar]\ncone_deg = {cone!r}\nrays = {rays}\n" + stop_lines
     )
     sc = parse_scenario(text)

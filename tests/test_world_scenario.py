@@ -152,7 +152,7 @@ def line_of(text, needle, nth=0):
         ("\n[sonar]\nrays = 2.5\n", "sonar.rays", "rays", "must be an integer between 1 and 181, got 2.5"),
         ("\n[mounts.mouse]\nangle = 5\n", "mounts.mouse.angle", "angle", "unknown field"),
         ("\n[robot]\nspeed_cm_s = 0\n", "robot.speed_cm_s", "speed_cm_s", "> 0"),
-        ("\n[devices]\nsrf02 = 5\n", "devices.srf02", "srf02 = 5", "must be a table of options for that device, got 5"),
+        ("\n[devices]\nsrf02 = 5\n", "devices.srf02", "srf02 = 5", "must be a table, got 5"),
         # a polyline that doubles back along itself overlaps (edges 0 and 1 share [50, 200]..[100, 200])
         (
             "\n[[walls]]\npoints = [[10, 200], [100, 200], [50, 200]]\n",

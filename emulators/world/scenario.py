@@ -164,6 +164,7 @@ class Scenario:
     mouse_mount: MouseMount = MouseMount()
     compass_mount: CompassMount = CompassMount()
     sonar: SonarPhysics = SonarPhysics()
+    # per device (cmps03, srf02, adns3080) its model's config fields from [devices.NAME]
     devices: dict[str, dict[str, Any]] = field(default_factory=dict)
     seed: int = 0
     description: str = ""
@@ -302,16 +303,6 @@ def _build(doc: config.Document, default_name: str) -> Scenario:
                 )
             )
 
-    for name, options in f.devices.items():
-        if not isinstance(options, dict):
-            raise r.fail(("devices", name), f"must be a table of options for that device, got {config.show(options)}")
-        if options:
-            raise r.fail(
-                ("devices", name, next(iter(options))),
-                "device options are not supported in a scenario: no device reads them, so they "
-                "would be ignored (docs/world.md); remove the table",
-            )
-
     if not f.stops:
         raise r.fail("stops", "at least one stop (the start pose) is required")
     stops = []
@@ -347,13 +338,39 @@ def _build(doc: config.Document, default_name: str) -> Scenario:
             f.sonar.max_range_cm,
             f.sonar.corner_echoes,
         ),
-        devices={},
+        devices=f.devices.config_fields(),
         seed=f.seed,
         description=f.description,
         source=doc.source or "<scenario>",
     )
+    _check_rooms(r, scenario)
     _check_moves(r, scenario)
     return scenario
+
+
+def _check_rooms(r: _Reader, sc: Scenario) -> None:
+    """A scenario that cannot be right is refused: no walls (nothing to echo, nothing to score
+    a map against), a stop outside every closed room (walls with ``closed = true``: the robot
+    would map the open plain), a stop inside an obstacle (solid: no robot stands in one)."""
+    if not sc.walls:
+        raise r.fail(
+            "walls", "a scenario needs walls: at least one [[walls]] with closed = true, the room the stops are in"
+        )
+    rooms = [(i, w) for i, w in enumerate(sc.walls) if w.closed]
+    if not rooms:
+        raise r.fail(
+            ("walls", 0),
+            "no closed room: at least one [[walls]] must have closed = true and hold the stops (docs/world.md)",
+        )
+    for k, s in enumerate(sc.stops):
+        where = f"({s.x_cm:g}, {s.y_cm:g})"
+        if not any(geo.point_in_polygon(s.x_cm, s.y_cm, w.points) for _, w in rooms):
+            names = ", ".join(f"walls[{i}]" + (f" {w.name!r}" if w.name else "") for i, w in rooms)
+            raise r.fail(f"stops[{k}]", f"{where} is outside every closed room ({names})")
+        for j, o in enumerate(sc.obstacles):
+            if o.closed and geo.point_in_polygon(s.x_cm, s.y_cm, o.points):
+                name = f" {o.name!r}" if o.name else ""
+                raise r.fail(f"stops[{k}]", f"{where} is inside obstacles[{j}]{name}, which is solid")
 
 
 def _check_moves(r: _Reader, sc: Scenario) -> None:
