@@ -25,11 +25,14 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
 
 from mapper.mapping import Canvas, Pose, unit
+
+if TYPE_CHECKING:  # Pillow is imported where a PNG is drawn: start-up of other commands stays short
+    from PIL import Image, ImageDraw, ImageFont
 
 UNKNOWN = 150
 TRUE_PATH = (0, 150, 0)
@@ -84,6 +87,8 @@ class View:
 
 
 def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    from PIL import ImageFont
+
     try:
         return ImageFont.load_default(size=size)
     except (TypeError, OSError):  # a Pillow without FreeType: the fixed bitmap font
@@ -121,6 +126,8 @@ def extent(view: View) -> tuple[float, float, float, float]:
 def _resample(grey: np.ndarray, canvas: Canvas, frame, box, scale: float, size: tuple[int, int]) -> Image.Image:
     """The map raster seen in the scenario frame: each output pixel looks up the map cell under
     its centre (nearest), unknown outside the canvas."""
+    from PIL import Image
+
     w, h = size
     xmin, _, _, ymax = box
     xs = xmin + (np.arange(w) + 0.5) / scale
@@ -149,6 +156,8 @@ def _metres(cm: float) -> str:
 
 def render_figure(path: str | Path, panels: Sequence[Panel], view: View) -> tuple[int, int]:
     """Write the figure (panels side by side, then the legend column); returns its size."""
+    from PIL import Image, ImageDraw
+
     box = extent(view)
     xmin, xmax, ymin, ymax = box
     scale = view.target_px / max(xmax - xmin, ymax - ymin)  # px per cm
