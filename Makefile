@@ -15,8 +15,9 @@ $(BIN)/.installed: pyproject.toml
 
 install: $(BIN)/.installed
 
+# sonarhil run writes out/arena-grid/ (its default: out/<scenario>-<method>/)
 run: install
-	$(BIN)/sonarhil run   # writes out/arena-grid/ (out/SCENARIO-METHOD)
+	$(BIN)/sonarhil run
 
 test: install
 	$(BIN)/python -m pytest
