@@ -341,6 +341,26 @@ def test_a_bad_bench_file_names_the_file_and_field_once(capsys, tmp_path):
     assert err.count(str(bench)) == 1 and err.count("srf02.mode") == 1 and len(err.splitlines()) == 1
 
 
+@pytest.mark.parametrize("command", ["serve", "exec"])
+def test_a_misspelled_fault_target_names_the_file_line_and_target_once(capsys, tmp_path, command):
+    bench = tmp_path / "bench.toml"
+    bench.write_text("seed = 1\n[faults.srf2]\ndrop = 0.1\n")
+    argv = [command, "--bench", str(bench)] + (["--", "true"] if command == "exec" else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{bench}:2: faults.srf2: " in err and err.count(str(bench)) == 1 and err.count("srf2:") == 1
+    assert len(err.splitlines()) == 1
+
+
+def test_a_bad_scenario_names_the_file_line_and_field_once(capsys, tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(ONE_STOP.replace("x_cm = 0", 'x_cm = "a"'))
+    assert cli.main(["run", str(scenario), "--no-progress", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{scenario}:5: stops[0].x_cm: must be a number" in err
+    assert err.count(str(scenario)) == 1 and err.count("x_cm") == 1 and len(err.splitlines()) == 1
+
+
 # ---------------------------------------------------------------- unexpected errors
 
 
