@@ -48,7 +48,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mapper.localization import wrap180
 from mapper.mapping import Canvas, MapBuilder, Pose, make_builder, rotate
 from mapper.render import Panel, View, map_image, render_figure
 
@@ -58,9 +57,12 @@ if TYPE_CHECKING:
 NS_PER_S = 1_000_000_000
 
 
-def heading180(deg: float) -> float:
-    """A heading in (-180, 180] (report.json's convention: 180, never -180)."""
-    return -((-float(deg) + 180.0) % 360.0 - 180.0)
+def heading180(deg: float, ndigits: int | None = None) -> float:
+    """A heading in (-180, 180] (report.json's convention: 180, never -180); with ``ndigits``
+    rounded first and after, so the rounding never lands on -180 nor leaves float residue."""
+    if ndigits is None:
+        return -((-float(deg) + 180.0) % 360.0 - 180.0)
+    return round(heading180(round(float(deg), ndigits)), ndigits)
 
 
 def world_to_map(start: Sequence[float], x, y):
@@ -232,14 +234,14 @@ def accuracy(
     per_stop = []
     for i, (e, t) in enumerate(zip(est_poses, true_map)):
         err = math.hypot(e.x_cm - t.x_cm, e.y_cm - t.y_cm)
-        derr = (e.theta_deg - t.theta_deg + 180.0) % 360.0 - 180.0
+        derr = heading180(e.theta_deg - t.theta_deg)
         per_stop.append(
             {
                 "stop": i,
-                "est": [round(e.x_cm, 2), round(e.y_cm, 2), heading180(round(e.theta_deg, 2))],
-                "true": [round(t.x_cm, 2), round(t.y_cm, 2), heading180(round(t.theta_deg, 2))],
+                "est": [round(e.x_cm, 2), round(e.y_cm, 2), heading180(e.theta_deg, 2)],
+                "true": [round(t.x_cm, 2), round(t.y_cm, 2), heading180(t.theta_deg, 2)],
                 "err_cm": round(err, 2),
-                "err_deg": round(derr, 2),
+                "err_deg": heading180(derr, 2),
             }
         )
     errs = [p["err_cm"] for p in per_stop]
@@ -395,7 +397,7 @@ def compass_report(calibration: Calibration | None, truth: MissionTruth) -> dict
         "sim_s": round((calibration.t_end_ns - calibration.t_begin_ns) / NS_PER_S, 3),
         "back_at_start": tuple(truth.turns[-1]["end"]) == tuple(truth.turns[0]["start"]),
         "dr_residual_cm": round(float(np.hypot(pose.x_cm, pose.y_cm)), 3),
-        "dr_residual_deg": round(wrap180(pose.theta_deg), 3),
+        "dr_residual_deg": heading180(pose.theta_deg, 3),
         "turned_deg": round(float(pose.theta_deg), 3),  # net, counter-clockwise (a full turn: +-360)
     }
 

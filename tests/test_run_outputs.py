@@ -100,6 +100,8 @@ def test_report_headings_are_in_minus_180_exclusive_to_180(deg, want):
 def test_heading180_is_the_same_direction_in_range(deg):
     h = heading180(deg)
     assert -180.0 < h <= 180.0
+    r = heading180(deg, 2)
+    assert -180.0 < r <= 180.0 and r == round(r, 2)
     assert math.isclose((h - deg) % 360.0, 0.0, abs_tol=1e-6) or math.isclose((h - deg) % 360.0, 360.0, abs_tol=1e-6)
 
 
