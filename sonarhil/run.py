@@ -37,7 +37,7 @@ from typing import Any
 
 from emulators.clock import NS_PER_S
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
-from emulators.world.scenario import load_scenario
+from emulators.world.scenario import Scenario, load_scenario
 from mapper.evaluation import MissionTruth, accuracy, evaluate_mission, write_outputs
 from mapper.mapping import METHODS, MapBuilder, make_builder
 from mapper.mission import SRF02_MAX_CM, MissionConfig, MissionInterrupted, MissionResult, run_mission
@@ -225,6 +225,33 @@ def _other_maps(result: MissionResult, truth: MissionTruth) -> dict[str, tuple[M
     return maps
 
 
+def _tour(
+    scenario: Scenario, config: MissionConfig, args: argparse.Namespace, outputs: RunDirectory
+) -> tuple[str, MissionResult | None, dict[str, Any] | None, int | None]:
+    """The mission in its session: (status, the result or what was done, the truth, the seed).
+    A KeyboardInterrupt (SIGINT, SIGTERM) ends it early with status "interrupted"."""
+    header = {"command": "run", "scenario": scenario.name, "method": args.method, "realtime": args.realtime}
+    status, result, truth, seed = "complete", None, None, args.seed
+    try:
+        with MissionSession(
+            scenario, seed=args.seed, realtime=args.realtime, trace_path=outputs.partial("trace.jsonl"), header=header
+        ) as session:
+            progress = None if args.no_progress else _Progress(scenario.name, session.clock)
+            try:
+                result = run_mission(
+                    session.ports, session.clock, config, session.operator, session.observer, progress=progress
+                )
+            except MissionInterrupted as exc:
+                result, status = exc.partial, "interrupted"
+            finally:
+                if progress:
+                    progress.bar.stop()
+            truth, seed = session.truth(), session.seed
+    except KeyboardInterrupt:  # while the session started or closed
+        status = "interrupted"
+    return status, result, truth, seed
+
+
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     if args.scenario and args.scenario_opt and args.scenario != args.scenario_opt:
@@ -242,34 +269,8 @@ def run(args: argparse.Namespace) -> int:
     outdir = _prepare_out(args.out or str(default_out(scenario.name, args.method)))
     outputs = RunDirectory(outdir)
     outputs.clear()  # an earlier run's files go before this run writes any
-    header = {"command": "run", "scenario": scenario.name, "method": args.method, "realtime": args.realtime}
-    status = "complete"
-    result: MissionResult | None = None
-    truth: dict[str, Any] | None = None
-    seed = args.seed
     with interrupts_as_keyboard_interrupt():
-        try:
-            with MissionSession(
-                scenario,
-                seed=args.seed,
-                realtime=args.realtime,
-                trace_path=outputs.partial("trace.jsonl"),
-                header=header,
-            ) as session:
-                progress = None if args.no_progress else _Progress(scenario.name, session.clock)
-                try:
-                    result = run_mission(
-                        session.ports, session.clock, config, session.operator, session.observer, progress=progress
-                    )
-                except MissionInterrupted as exc:
-                    result, status = exc.partial, "interrupted"
-                finally:
-                    if progress:
-                        progress.bar.stop()
-                truth = session.truth()
-                seed = session.seed
-        except KeyboardInterrupt:  # while the session started or closed: nothing swept to report
-            status = "interrupted"
+        status, result, truth, seed = _tour(scenario, config, args, outputs)
         with signals_deferred() as deferred:  # the outputs are written whole, then a signal counts
             outputs.commit("trace.jsonl")
             n = 0 if result is None or truth is None else min(len(result.est_poses), len(truth["stop_poses"]))
