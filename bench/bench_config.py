@@ -15,7 +15,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from emulators.config import MAX_FILE_BYTES, ConfigError, ScenarioError
 from emulators.world.scenario import load_scenario, parse_scenario
 
-STOPS = "\n[[stops]]\nx_cm = 0\ny_cm = 0\n"
+# a room and one stop: the smallest scenario that can be right (a scenario needs a closed room)
+STOPS = (
+    "\n[[walls]]\nclosed = true\npoints = [[-100, -100], [100, -100], [100, 100], [-100, 100]]\n"
+    "[[stops]]\nx_cm = 0\ny_cm = 0\n"
+)
 
 
 def timed(label: str, fn) -> None:
@@ -44,7 +48,7 @@ def main() -> None:
     timed("400-digit integer", lambda: parse_scenario(f"seed = {'9' * 400}" + STOPS))
     timed("5,000-digit integer", lambda: parse_scenario(f"seed = {'9' * 5000}" + STOPS))
     timed("1e308 where an integer is due", lambda: parse_scenario("seed = 1e308" + STOPS))
-    near = "# " + "x" * (MAX_FILE_BYTES - 100) + "\n" + STOPS
+    near = "# " + "x" * (MAX_FILE_BYTES - 100 - len(STOPS)) + "\n" + STOPS
     timed("1 MiB file (one comment line), read", lambda: parse_scenario(near))
     keys = "".join(f"k{i} = {i}\n" for i in range(MAX_FILE_BYTES // 16))
     timed(f"1 MiB file ({MAX_FILE_BYTES // 16} keys), refused at the model", lambda: parse_scenario(keys + STOPS))
