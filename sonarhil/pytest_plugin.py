@@ -1,0 +1,210 @@
+"""The sonarhil pytest plugin (entry point ``pytest11``: loaded by pytest only, never imported
+by the CLI; so pytest stays a test-time dependency). Inert unless a test uses its fixtures or
+its marker: no autouse fixture, no collection, nothing imported from the emulators until a
+fixture is set up. docs/plugin.md is the user's page.
+
+Fixtures:
+
+- ``sonarhil_rig``: the bench's devices in virtual time (`sonarhil.testing.VirtualRig`):
+  ``.serial("srf02")`` / ``.serial("tic")`` pyserial ports at the device's line settings,
+  ``.smbus()``, ``.spi("adns3080")``, ``.clock``, ``.trace`` (also written to a per-test file,
+  ``.trace_path``, shown when the test fails), ``.world`` with a scenario.
+- ``sonarhil_served``: the same devices in real time behind ptys and the LD_PRELOAD shim
+  (`sonarhil.testing.ServedDevices`): ``.placeholders``, ``.env``, ``.run(argv)`` for a C
+  driver or a firmware build started with `subprocess`.
+
+Marker ``@pytest.mark.sonarhil(bench=..., scenario=..., fail_on="error", rules=None, seed=None)``:
+the rig's settings, and after the test every conformance rule (or those named) over its trace;
+findings at or above ``fail_on`` fail the test, each with its rule id, datasheet fact, time and
+evidence. A test with the marker gets ``sonarhil_rig`` even if it does not ask for it (its code
+can open ``sonarhil://srf02`` itself). Without the marker no rule runs.
+
+Options: ``--sonarhil-bench FILE`` and ``--sonarhil-scenario NAME|PATH`` for tests whose marker
+does not say; ``--sonarhil-trace-dir DIR`` (default: pytest's temporary directory) and
+``--sonarhil-keep-traces`` (keep the traces of passing tests too; by default only failing
+tests' traces are kept).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Generator, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+MARKER = "sonarhil"
+MARKER_KEYS = ("bench", "scenario", "fail_on", "rules", "seed")
+FIXTURES = ("sonarhil_rig", "sonarhil_served")
+MARKER_HELP = (
+    "sonarhil(bench=None, scenario=None, fail_on='error', rules=None, seed=None): the rig's bench and "
+    "scenario, and after the test the conformance rules over its trace; findings at or above fail_on "
+    "('info', 'warning', 'error'; 'never' reports only) fail the test"
+)
+
+
+@dataclass
+class _Used:
+    """A rig a test used: what makereport judges and the finalizer cleans up."""
+
+    devices: Any
+    trace_path: Path
+    failed: bool = False
+
+
+_USED = pytest.StashKey[list[_Used]]()
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("sonarhil", "sonarhil emulated devices (sonarhil_rig, sonarhil_served)")
+    group.addoption("--sonarhil-bench", metavar="FILE", default=None, help="bench file for tests whose marker names none")
+    group.addoption(
+        "--sonarhil-scenario", metavar="NAME|PATH", default=None, help="scenario for tests whose marker names none"
+    )
+    group.addoption(
+        "--sonarhil-trace-dir", metavar="DIR", default=None, help="where the per-test traces go (default: pytest's tmp)"
+    )
+    group.addoption(
+        "--sonarhil-keep-traces", action="store_true", default=False, help="keep the traces of passing tests too"
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", MARKER_HELP)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test with the marker and neither fixture gets ``sonarhil_rig``: the rules need a trace."""
+    for item in items:
+        names = getattr(item, "fixturenames", None)
+        if item.get_closest_marker(MARKER) is not None and names is not None and not set(FIXTURES) & set(names):
+            names.append("sonarhil_rig")
+
+
+def _settings(node: pytest.Item) -> dict[str, Any]:
+    marker = node.get_closest_marker(MARKER)
+    if marker is None:
+        return {}
+    if marker.args:
+        raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
+    unknown = sorted(set(marker.kwargs) - set(MARKER_KEYS))
+    if unknown:
+        raise pytest.UsageError(
+            f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {', '.join(unknown)}; known: {', '.join(MARKER_KEYS)}"
+        )
+    return dict(marker.kwargs)
+
+
+def _trace_path(request: pytest.FixtureRequest, kind: str) -> Path:
+    config = request.config
+    chosen = config.getoption("sonarhil_trace_dir")
+    if chosen:
+        root = Path(chosen)
+    else:
+        root = request.getfixturevalue("tmp_path_factory").getbasetemp() / "sonarhil-traces"
+    root.mkdir(parents=True, exist_ok=True)
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid).strip("_")[-150:]
+    return root / f"{name}.{kind}.jsonl"
+
+
+def _register(request: pytest.FixtureRequest, devices: Any, path: Path) -> _Used:
+    used = _Used(devices, path)
+    request.node.stash.setdefault(_USED, []).append(used)
+    return used
+
+
+def _finish(request: pytest.FixtureRequest, used: _Used) -> None:
+    used.devices.close()
+    if not used.failed and not request.config.getoption("sonarhil_keep_traces"):
+        used.trace_path.unlink(missing_ok=True)
+
+
+@pytest.fixture
+def sonarhil_rig(request: pytest.FixtureRequest) -> Iterator[Any]:
+    """The bench's devices in virtual time for this test (`sonarhil.testing.VirtualRig`)."""
+    from sonarhil.testing import VirtualRig
+
+    settings = _settings(request.node)
+    bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
+    scenario = settings.get("scenario", request.config.getoption("sonarhil_scenario"))
+    path = _trace_path(request, "rig")
+    rig = VirtualRig(
+        bench,
+        scenario=scenario,
+        seed=settings.get("seed"),
+        trace_path=path,
+        header={"command": "pytest", "test": request.node.nodeid},
+    )
+    used = _register(request, rig, path)
+    try:
+        yield rig
+    finally:
+        _finish(request, used)
+
+
+@pytest.fixture
+def sonarhil_served(request: pytest.FixtureRequest) -> Iterator[Any]:
+    """The bench's devices in real time behind ptys and the shim (`sonarhil.testing.ServedDevices`)."""
+    from sonarhil.testing import ServedDevices
+
+    settings = _settings(request.node)
+    if settings.get("scenario") is not None:
+        raise pytest.UsageError(f"{request.node.nodeid}: sonarhil_served serves a bench; a scenario needs sonarhil_rig")
+    bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
+    path = _trace_path(request, "served")
+    served = ServedDevices(
+        bench, seed=settings.get("seed"), trace_path=path, header={"command": "pytest", "test": request.node.nodeid}
+    )
+    used = _register(request, served, path)
+    try:
+        yield served
+    finally:
+        _finish(request, used)
+
+
+def _judge(item: pytest.Item, used: list[_Used]) -> tuple[list[str], list[str]]:
+    """(lines of every finding, lines of the failing ones) over the traces the test made."""
+    from sonarhil.testing import judge, render_finding
+
+    settings = _settings(item)
+    fail_on = settings.get("fail_on", "error")
+    rules = settings.get("rules")
+    if isinstance(rules, str):
+        rules = [rules]
+    every: list[str] = []
+    failing: list[str] = []
+    for u in used:
+        u.devices.close()  # a served rig's threads stop, so its trace is complete
+        found, bad = judge(u.devices.events, fail_on=fail_on, rules=rules)
+        every += [render_finding(d) for d in found]
+        failing += [render_finding(d) for d in bad]
+    return every, failing
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(
+    item: pytest.Item, call: pytest.CallInfo[None]
+) -> Generator[None, pytest.TestReport, pytest.TestReport]:
+    report = yield
+    used = item.stash.get(_USED, None)
+    if not used:
+        return report
+    if report.when == "call" and item.get_closest_marker(MARKER) is not None:
+        try:
+            every, failing = _judge(item, used)
+        except ValueError as exc:  # an unknown rule or fail_on
+            every, failing = [], [f"@pytest.mark.sonarhil: {exc}"]
+        if failing and report.passed:
+            report.outcome = "failed"
+            head = f"sonarhil: {len(failing)} conformance finding(s) over the test's trace:"
+            report.longrepr = "\n".join([head, *("  " + line for line in failing)])
+        elif every:
+            report.sections.append(("sonarhil findings", "\n".join(every)))
+    if report.failed:
+        for u in used:
+            u.failed = True
+        paths = "\n".join(str(u.trace_path) for u in used)
+        report.sections.append(("sonarhil trace", paths))
+    return report
