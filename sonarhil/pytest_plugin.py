@@ -59,7 +59,9 @@ _USED = pytest.StashKey[list[_Used]]()
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("sonarhil", "sonarhil emulated devices (sonarhil_rig, sonarhil_served)")
-    group.addoption("--sonarhil-bench", metavar="FILE", default=None, help="bench file for tests whose marker names none")
+    group.addoption(
+        "--sonarhil-bench", metavar="FILE", default=None, help="bench file for tests whose marker names none"
+    )
     group.addoption(
         "--sonarhil-scenario", metavar="NAME|PATH", default=None, help="scenario for tests whose marker names none"
     )
@@ -91,8 +93,9 @@ def _settings(node: pytest.Item) -> dict[str, Any]:
         raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
     unknown = sorted(set(marker.kwargs) - set(MARKER_KEYS))
     if unknown:
+        known = ", ".join(MARKER_KEYS)
         raise pytest.UsageError(
-            f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {', '.join(unknown)}; known: {', '.join(MARKER_KEYS)}"
+            f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {', '.join(unknown)}; known: {known}"
         )
     return dict(marker.kwargs)
 

@@ -66,7 +66,7 @@ class VirtualRig:
         self.scenario: Scenario | None = None
         all_sources: dict[str, Any] = {}
         if scenario is not None:
-            self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+            self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(os.fspath(scenario))
             self.world = World.from_scenario(self.scenario, seed)
             all_sources = {
                 "range_factory": self.world.range_source,
@@ -139,7 +139,8 @@ class VirtualRig:
         and top speed (ADNS-3080: mode 3, 2 MHz) unless ``settings`` (``mode``,
         ``max_speed_hz``) say otherwise."""
         if name not in self.rig.spi_devices:
-            raise ValueError(f"no SPI device {name!r} on this rig (it has: {', '.join(self.rig.spi_devices) or 'none'})")
+            have = ", ".join(self.rig.spi_devices) or "none"
+            raise ValueError(f"no SPI device {name!r} on this rig (it has: {have})")
         device = self.rig.spi_devices[name]
         spi = VirtualSpiDev(device, self.clock, self.trace, port="spi0.0")
         spi.open(0, 0)
