@@ -14,6 +14,8 @@ of at most 1 MiB, nesting at most 32 deep)::
     addresses = [0]           # serial: 0..15; i2c: 8-bit addresses 0xE0, 0xE2 .. 0xFE
     i2c_busy = "nak"          # I2C while ranging: "nak" the address (the part) or "ack" and read 0xFF
     busy = "fixed"            # ranging time: "fixed" 65 ms window (the part) or "echo"-dependent
+    version = 6               # software version (get version, I2C register 0)
+    busy_ms = 65.0            # every ranging takes exactly this long (overrides busy; what selftest measured)
 
     [devices]                 # include a device (true), leave it out (false)
     cmps03 = true
@@ -101,7 +103,9 @@ def rig_options(bench: BenchConfig) -> RigOptions:
         if s.mode == "i2c"
         else {"srf02_addresses": list(bench.addresses)}
     )
-    config = {name: value for name, value in (("i2c_busy_policy", s.i2c_busy), ("busy", s.busy)) if value is not None}
+    busy_ns = None if s.busy_ms is None else round(s.busy_ms * 1_000_000)
+    pairs = (("i2c_busy_policy", s.i2c_busy), ("busy", s.busy), ("version", s.version), ("busy_ns", busy_ns))
+    config = {name: value for name, value in pairs if value is not None}
     return RigOptions(cmps03=d.cmps03, tic=d.tic, adns3080=d.adns3080, faults=dict(bench.faults), srf02=config, **srf)
 
 
