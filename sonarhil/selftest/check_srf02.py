@@ -24,17 +24,21 @@ def send(port: Any, command: int, address: int = 0) -> None:
     port.flush()  # the frame has left: the ranger has it
 
 
-def reply(port: Any, command: int, address: int = 0) -> bytes:
-    """Everything the ranger sends back to one command (up to 4 bytes or the port's timeout)."""
+def reply(target: Any, port: Any, command: int, address: int = 0, want: int = 2) -> bytes:
+    """What the ranger sends back to one command: up to ``want`` bytes (or the port's timeout),
+    then whatever more arrives within two frame times (a reply too long shows here)."""
     send(port, command, address)
-    return bytes(port.read(4))
+    data = bytes(port.read(want))
+    target.clock.sleep_ns(3 * BYTE_NS)
+    extra = port.in_waiting
+    return data + (bytes(port.read(extra)) if extra else b"")
 
 
 def ranging(target: Any, port: Any, command: int = srf02.REAL_RANGE_CM, address: int = 0) -> int:
     """One ranging (no send-back), waited out, then its result through 0x5E."""
     send(port, command, address)
     target.clock.sleep_ns(SETTLE_NS)
-    data = reply(port, srf02.GET_RANGE, address)
+    data = reply(target, port, srf02.GET_RANGE, address)
     expect(len(data) == 2, f"get range after a ranging gave {len(data)} bytes: {data.hex() or 'none'}")
     return srf02.decode_result(data)
 
@@ -42,16 +46,16 @@ def ranging(target: Any, port: Any, command: int = srf02.REAL_RANGE_CM, address:
 @check("srf02", "reply lengths", "SRF02-CMD-5", "SRF02-CMD-2", "SRF02-DEC-10")
 def test_reply_lengths(target: Any) -> None:
     port = _port(target)
-    version = reply(port, srf02.GET_VERSION)
+    version = reply(target, port, srf02.GET_VERSION, want=1)
     expect(len(version) == 1, f"get version: {len(version)} bytes ({version.hex() or 'none'}), want 1")
     expect(1 <= version[0] <= 0xFE, f"version {version[0]} is not 1..254")
     target.record("srf02.version", version[0])
     sizes = {}
     for name, command in (("range", srf02.GET_RANGE), ("minimum", srf02.GET_MINIMUM)):
-        sizes[name] = len(reply(port, command))
+        sizes[name] = len(reply(target, port, command))
     send(port, srf02.REAL_RANGE_CM_AUTO)
     target.clock.sleep_ns(SETTLE_NS)
-    sizes["send-back"] = len(port.read(4))
+    sizes["send-back"] = port.in_waiting
     target.measured(f"version {version[0]}; " + ", ".join(f"{k} {v} B" for k, v in sizes.items()))
     expect(set(sizes.values()) == {2}, "want 2 bytes each: " + ", ".join(f"{k} {v}" for k, v in sizes.items()))
 
@@ -80,7 +84,7 @@ def test_ready_by_70ms(target: Any) -> None:
     port = _port(target)
     send(port, srf02.REAL_RANGE_CM)
     target.clock.sleep_ns(srf02.READY_NS)
-    data = reply(port, srf02.GET_RANGE)
+    data = reply(target, port, srf02.GET_RANGE)
     target.measured(f"{len(data)} B at 70 ms" + (f": {srf02.decode_result(data)} cm" if len(data) == 2 else ""))
     expect(len(data) == 2, f"get range at 70 ms gave {len(data)} bytes, want 2")
 
@@ -90,11 +94,11 @@ def test_silent_while_ranging(target: Any) -> None:
     port = _port(target)
     send(port, srf02.REAL_RANGE_CM)
     target.clock.sleep_ns(20_000_000)
-    early = reply(port, srf02.GET_VERSION)  # 20 ms in, well inside the window
+    send(port, srf02.GET_VERSION)  # 20 ms in, well inside the window
     target.clock.sleep_ns(SETTLE_NS)
-    late = port.read(4)
-    target.measured(f"{len(early) + len(late)} B while ranging")
-    expect(not early and not late, f"answered a command sent while ranging: {(early + late).hex()}")
+    answer = bytes(port.read(port.in_waiting)) if port.in_waiting else b""
+    target.measured(f"{len(answer)} B back")
+    expect(not answer, f"answered a command sent while ranging: {answer.hex()}")
 
 
 @check(
@@ -132,7 +136,7 @@ def test_minimum_after_autotune(target: Any) -> None:
     send(port, srf02.AUTOTUNE_RESTART)
     for _ in range(7):  # "within 5-6 rangings" (SRF02-TUNE-1), one more for margin
         ranging(target, port)
-    data = reply(port, srf02.GET_MINIMUM)
+    data = reply(target, port, srf02.GET_MINIMUM)
     expect(len(data) == 2, f"get minimum gave {len(data)} bytes")
     minimum = srf02.decode_result(data)
     target.measured(f"{minimum} cm")
@@ -155,7 +159,8 @@ def test_address_change_round_trip(target: Any) -> None:
             port.write(frame)
             port.flush()
             target.clock.sleep_ns(10_000_000)
-        at_new, at_old = reply(port, srf02.GET_VERSION, new), reply(port, srf02.GET_VERSION, old)
+        at_new = reply(target, port, srf02.GET_VERSION, new, want=1)
+        at_old = reply(target, port, srf02.GET_VERSION, old, want=1)
         seen.append(f"{old}->{new}: new {len(at_new)} B, old {len(at_old)} B")
         expect(len(at_new) == 1 and not at_old, "; ".join(seen))
     target.measured("; ".join(seen))

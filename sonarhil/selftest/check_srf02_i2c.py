@@ -48,7 +48,8 @@ def test_busy_65ms(target: Any) -> None:
                 break
         except OSError:
             pass  # not acknowledged: still ranging (SRF02-I2C-4)
-        target.clock.sleep_ns(POLL_NS)
+        if target.clock.now_ns() - t0 < srf02.MAX_RANGING_NS - 5_000_000:
+            target.clock.sleep_ns(POLL_NS)  # near the boundary: back to back, a poll's wire time apart
     expect(ready is not None, "still busy after 140 ms")
     assert ready is not None
     target.measured(f"ready after {ms(ready)}")
