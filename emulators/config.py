@@ -843,7 +843,7 @@ class BenchSrf02(_Model):
     i2c_busy: Literal["nak", "ack"] | None = None  # I2C while ranging: NAK the address (the part) or ACK and 0xFF
     busy: Literal["fixed", "echo"] | None = None  # ranging time: the fixed 65 ms window (the part) or echo-dependent
     version: _int(1, 254) | None = None  # software version (SRF02-DEC-10); `sonarhil selftest --write-bench` fills it
-    busy_ms: _float(0.001, 70.0) | None = None  # every ranging takes exactly this long (overrides busy; SRF02Config.busy_ns)
+    busy_ms: _float(0.001, 70.0) | None = None  # every ranging this long (overrides busy; SRF02Config.busy_ns)
 
 
 class BenchDevices(_Model):

@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             hardware.close()
     bench = None
-    if args.write_bench:
+    if args.write_bench and hardware is not None:
         when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         bench = bench_text(hardware.records, columns["hardware"], f"written by sonarhil selftest, {when}")
         _write_bench(Path(args.write_bench), bench)
@@ -122,10 +122,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_bench(path: Path, text: str) -> None:
-    from emulators.bench import check_bench
+    from emulators.bench import BenchError, check_bench
     from emulators.config import read_toml
-
-    from emulators.bench import BenchError
 
     check_bench(read_toml(text, str(path), BenchError).data, str(path))  # serve --bench will accept it
     path.write_text(text, encoding="utf-8")

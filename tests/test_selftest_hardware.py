@@ -12,8 +12,8 @@ import sys
 import pytest
 
 from emulators.bench import load_bench, resolve
-from sonarhil.testing import ServedDevices
 from shim_support import shim_lib  # noqa: F401  (the fixture)
+from sonarhil.testing import ServedDevices
 
 SETUP_CHECKS = {
     "srf02/units",

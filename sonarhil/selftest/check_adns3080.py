@@ -66,7 +66,9 @@ def test_delta_clearing(target: Any) -> None:
     again = [read(target, spi, r) for r in (adns.MOTION, adns.DELTA_X, adns.DELTA_Y)]
     write(target, spi, adns.MOTION_CLEAR, 0)
     after_clear = read(target, spi, adns.MOTION)
-    target.measured(f"after reading: Motion {again[0]:#04x}, deltas {again[1]}, {again[2]}; after clear {after_clear:#04x}")
+    target.measured(
+        f"after reading: Motion {again[0]:#04x}, deltas {again[1]}, {again[2]}; after clear {after_clear:#04x}"
+    )
     expect(not again[0] & adns.MOTION_MOT and again[1:] == [0, 0], f"still, yet Motion/deltas read {again}")
     expect(not after_clear & adns.MOTION_MOT, f"Motion {after_clear:#04x} after Motion_Clear")
 

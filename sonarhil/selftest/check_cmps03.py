@@ -3,6 +3,7 @@ a full turn, the byte and the word telling the same bearing, and the update peri
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 from protocol import cmps03
@@ -93,7 +94,7 @@ def test_update_period(target: Any) -> None:
             changes.append(target.clock.now_ns())
             last = word
         target.clock.sleep_ns(2_000_000)
-    gaps = sorted(b - a for a, b in zip(changes, changes[1:]))
+    gaps = sorted(b - a for a, b in itertools.pairwise(changes))
     expect(len(gaps) >= 3, f"the bearing changed only {len(changes)} times in 3 s")
     median = gaps[len(gaps) // 2]
     target.measured(f"median {ms(median)}, shortest {ms(gaps[0])} between updates")

@@ -8,7 +8,7 @@ import pytest
 from sonarhil.selftest.targets import EmulatorTarget
 
 
-def pytest_collect_file(file_path, parent):  # type: ignore[no-untyped-def]
+def pytest_collect_file(file_path, parent):
     """The check modules are ``check_*.py``: collect them as test modules."""
     if file_path.name.startswith("check_") and file_path.suffix == ".py":
         return pytest.Module.from_parent(parent, path=file_path)
@@ -16,7 +16,7 @@ def pytest_collect_file(file_path, parent):  # type: ignore[no-untyped-def]
 
 
 @pytest.fixture
-def target(request):  # type: ignore[no-untyped-def]
+def target(request):
     t = EmulatorTarget()
     t.begin(request.function.selftest_check)
     try:

@@ -114,7 +114,6 @@ class EmulatorTarget(Target):
 
     def begin(self, check: Check) -> None:
         from emulators.devices.sources import ConstantVelocity
-
         from sonarhil.testing import VirtualRig
 
         super().begin(check)
@@ -184,7 +183,8 @@ def parse_spi(path: str) -> tuple[int, int]:
 
 def ask(prompt: str) -> bool:
     """Ask on the terminal; Enter or y confirms, anything else skips."""
-    print(f"\nset-up needed: {prompt}\n  press Enter when it is in place (s then Enter to skip): ", end="", file=sys.stderr)
+    prompt = f"\nset-up needed: {prompt}\n  press Enter when it is in place (s then Enter to skip): "
+    print(prompt, end="", file=sys.stderr)
     sys.stderr.flush()
     try:
         answer = input()
@@ -250,7 +250,7 @@ class HardwareTarget(Target):
             raise NotRun("no SPI device (--spi /dev/spidevB.C)")
         if "spi" not in self._open:
             try:
-                import spidev
+                import spidev  # type: ignore[import-not-found]
             except ImportError:
                 raise NotRun("the Python spidev module is not installed (pip install spidev)") from None
             dev = spidev.SpiDev()
