@@ -1,6 +1,7 @@
 """The sonarhil pytest plugin (entry point ``pytest11``: loaded by pytest only, never imported
-by the CLI; so pytest stays a test-time dependency). Inert unless a test uses its fixtures or
-its marker: no autouse fixture, no collection, nothing imported from the emulators until a
+by the CLI). pytest stays a test-time dependency: this module imports it only inside the hooks
+pytest calls, so the module itself imports without it. Inert unless a test uses its fixtures
+or its marker: no autouse fixture, no collection, nothing imported from the emulators until a
 fixture is set up. docs/plugin.md is the user's page.
 
 Fixtures:
@@ -31,9 +32,10 @@ import re
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pytest
+if TYPE_CHECKING:
+    import pytest
 
 MARKER = "sonarhil"
 MARKER_KEYS = ("bench", "scenario", "fail_on", "rules", "seed")
@@ -54,9 +56,6 @@ class _Used:
     failed: bool = False
 
 
-_USED = pytest.StashKey[list[_Used]]()
-
-
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("sonarhil", "sonarhil emulated devices (sonarhil_rig, sonarhil_served)")
     group.addoption(
@@ -75,6 +74,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", MARKER_HELP)
+    config.pluginmanager.register(_make_plugin(), "sonarhil-fixtures")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -86,6 +86,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 def _settings(node: pytest.Item) -> dict[str, Any]:
+    import pytest
+
     marker = node.get_closest_marker(MARKER)
     if marker is None:
         return {}
@@ -93,16 +95,13 @@ def _settings(node: pytest.Item) -> dict[str, Any]:
         raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
     unknown = sorted(set(marker.kwargs) - set(MARKER_KEYS))
     if unknown:
-        known = ", ".join(MARKER_KEYS)
-        raise pytest.UsageError(
-            f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {', '.join(unknown)}; known: {known}"
-        )
+        known, bad = ", ".join(MARKER_KEYS), ", ".join(unknown)
+        raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {bad}; known: {known}")
     return dict(marker.kwargs)
 
 
 def _trace_path(request: pytest.FixtureRequest, kind: str) -> Path:
-    config = request.config
-    chosen = config.getoption("sonarhil_trace_dir")
+    chosen = request.config.getoption("sonarhil_trace_dir")
     if chosen:
         root = Path(chosen)
     else:
@@ -110,61 +109,6 @@ def _trace_path(request: pytest.FixtureRequest, kind: str) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     name = re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid).strip("_")[-150:]
     return root / f"{name}.{kind}.jsonl"
-
-
-def _register(request: pytest.FixtureRequest, devices: Any, path: Path) -> _Used:
-    used = _Used(devices, path)
-    request.node.stash.setdefault(_USED, []).append(used)
-    return used
-
-
-def _finish(request: pytest.FixtureRequest, used: _Used) -> None:
-    used.devices.close()
-    if not used.failed and not request.config.getoption("sonarhil_keep_traces"):
-        used.trace_path.unlink(missing_ok=True)
-
-
-@pytest.fixture
-def sonarhil_rig(request: pytest.FixtureRequest) -> Iterator[Any]:
-    """The bench's devices in virtual time for this test (`sonarhil.testing.VirtualRig`)."""
-    from sonarhil.testing import VirtualRig
-
-    settings = _settings(request.node)
-    bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
-    scenario = settings.get("scenario", request.config.getoption("sonarhil_scenario"))
-    path = _trace_path(request, "rig")
-    rig = VirtualRig(
-        bench,
-        scenario=scenario,
-        seed=settings.get("seed"),
-        trace_path=path,
-        header={"command": "pytest", "test": request.node.nodeid},
-    )
-    used = _register(request, rig, path)
-    try:
-        yield rig
-    finally:
-        _finish(request, used)
-
-
-@pytest.fixture
-def sonarhil_served(request: pytest.FixtureRequest) -> Iterator[Any]:
-    """The bench's devices in real time behind ptys and the shim (`sonarhil.testing.ServedDevices`)."""
-    from sonarhil.testing import ServedDevices
-
-    settings = _settings(request.node)
-    if settings.get("scenario") is not None:
-        raise pytest.UsageError(f"{request.node.nodeid}: sonarhil_served serves a bench; a scenario needs sonarhil_rig")
-    bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
-    path = _trace_path(request, "served")
-    served = ServedDevices(
-        bench, seed=settings.get("seed"), trace_path=path, header={"command": "pytest", "test": request.node.nodeid}
-    )
-    used = _register(request, served, path)
-    try:
-        yield served
-    finally:
-        _finish(request, used)
 
 
 def _judge(item: pytest.Item, used: list[_Used]) -> tuple[list[str], list[str]]:
@@ -186,28 +130,88 @@ def _judge(item: pytest.Item, used: list[_Used]) -> tuple[list[str], list[str]]:
     return every, failing
 
 
-@pytest.hookimpl(wrapper=True)
-def pytest_runtest_makereport(
-    item: pytest.Item, call: pytest.CallInfo[None]
-) -> Generator[None, pytest.TestReport, pytest.TestReport]:
-    report = yield
-    used = item.stash.get(_USED, None)
-    if not used:
-        return report
-    if report.when == "call" and item.get_closest_marker(MARKER) is not None:
-        try:
-            every, failing = _judge(item, used)
-        except ValueError as exc:  # an unknown rule or fail_on
-            every, failing = [], [f"@pytest.mark.sonarhil: {exc}"]
-        if failing and report.passed:
-            report.outcome = "failed"
-            head = f"sonarhil: {len(failing)} conformance finding(s) over the test's trace:"
-            report.longrepr = "\n".join([head, *("  " + line for line in failing)])
-        elif every:
-            report.sections.append(("sonarhil findings", "\n".join(every)))
-    if report.failed:
-        for u in used:
-            u.failed = True
-        paths = "\n".join(str(u.trace_path) for u in used)
-        report.sections.append(("sonarhil trace", paths))
-    return report
+def _make_plugin() -> object:
+    """The fixtures and the report hook, built here because they need pytest's decorators."""
+    import pytest
+
+    used_key = pytest.StashKey[list[_Used]]()
+
+    def register(request: pytest.FixtureRequest, devices: Any, path: Path) -> _Used:
+        used = _Used(devices, path)
+        request.node.stash.setdefault(used_key, []).append(used)
+        return used
+
+    def finish(request: pytest.FixtureRequest, used: _Used) -> None:
+        used.devices.close()
+        if not used.failed and not request.config.getoption("sonarhil_keep_traces"):
+            used.trace_path.unlink(missing_ok=True)
+
+    class SonarhilFixtures:
+        @pytest.fixture
+        def sonarhil_rig(self, request: pytest.FixtureRequest) -> Iterator[Any]:
+            """The bench's devices in virtual time for this test (`sonarhil.testing.VirtualRig`)."""
+            from sonarhil.testing import VirtualRig
+
+            settings = _settings(request.node)
+            bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
+            scenario = settings.get("scenario", request.config.getoption("sonarhil_scenario"))
+            path = _trace_path(request, "rig")
+            rig = VirtualRig(
+                bench,
+                scenario=scenario,
+                seed=settings.get("seed"),
+                trace_path=path,
+                header={"command": "pytest", "test": request.node.nodeid},
+            )
+            used = register(request, rig, path)
+            try:
+                yield rig
+            finally:
+                finish(request, used)
+
+        @pytest.fixture
+        def sonarhil_served(self, request: pytest.FixtureRequest) -> Iterator[Any]:
+            """The bench's devices in real time behind ptys and the shim (`sonarhil.testing.ServedDevices`)."""
+            from sonarhil.testing import ServedDevices
+
+            settings = _settings(request.node)
+            if settings.get("scenario") is not None:
+                raise pytest.UsageError(
+                    f"{request.node.nodeid}: sonarhil_served serves a bench; a scenario needs sonarhil_rig"
+                )
+            bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
+            path = _trace_path(request, "served")
+            header = {"command": "pytest", "test": request.node.nodeid}
+            served = ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header)
+            used = register(request, served, path)
+            try:
+                yield served
+            finally:
+                finish(request, used)
+
+        @pytest.hookimpl(wrapper=True)
+        def pytest_runtest_makereport(
+            self, item: pytest.Item, call: pytest.CallInfo[None]
+        ) -> Generator[None, pytest.TestReport, pytest.TestReport]:
+            report = yield
+            used = item.stash.get(used_key, None)
+            if not used:
+                return report
+            if report.when == "call" and item.get_closest_marker(MARKER) is not None:
+                try:
+                    every, failing = _judge(item, used)
+                except ValueError as exc:  # an unknown rule or fail_on
+                    every, failing = [], [f"@pytest.mark.sonarhil: {exc}"]
+                if failing and report.passed:
+                    report.outcome = "failed"
+                    head = f"sonarhil: {len(failing)} conformance finding(s) over the test's trace:"
+                    report.longrepr = "\n".join([head, *("  " + line for line in failing)])
+                elif every:
+                    report.sections.append(("sonarhil findings", "\n".join(every)))
+            if report.failed:
+                for u in used:
+                    u.failed = True
+                report.sections.append(("sonarhil trace", "\n".join(str(u.trace_path) for u in used)))
+            return report
+
+    return SonarhilFixtures()

@@ -8,11 +8,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
 from sonarhil.options import HelpFormatter
+from sonarhil.selftest.targets import NEEDS, SETUP_HINT
 
 DESCRIPTION = """\
 Run the checks each device's datasheet states (docs/devices/, fact IDs in the last column): the
@@ -31,11 +33,12 @@ run" with the set-up in words, or run as set up with --yes. Exit status: 0 no ch
 
 EPILOG = """\
 examples:
-  sonarhil selftest                                     the emulators alone
-  sonarhil selftest --port /dev/ttyUSB0 --target-cm 100 an SRF02 on a USB serial adapter
-  sonarhil selftest --i2c-bus 1 --spi /dev/spidev0.0    CMPS03 (and an I2C SRF02), ADNS-3080
-  sonarhil selftest --port /dev/ttyUSB0 --write-bench my-part.toml   then: sonarhil serve --bench my-part.toml
-  sonarhil selftest --bench bench.toml --json           the emulators as a bench sets them up"""
+  sonarhil selftest                                        the emulators alone
+  sonarhil selftest --port /dev/ttyUSB0 --target-cm 100    an SRF02 on a USB serial adapter
+  sonarhil selftest --i2c-bus 1 --spi /dev/spidev0.0       CMPS03 (and an I2C SRF02), ADNS-3080
+  sonarhil selftest --port /dev/ttyUSB0 --write-bench my-part.toml
+                                                           then: sonarhil serve --bench my-part.toml
+  sonarhil selftest --bench bench.toml --json              the emulators as a bench sets them up"""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -141,9 +144,15 @@ def _as_json(checks: list[Any], columns: dict[str, Any], bench: str | None, args
     out: dict[str, Any] = {"checks": rows}
     counts = {name: _counts(col) for name, col in columns.items()}
     out["summary"] = counts
+    if _needs_setup(columns):
+        out["notes"] = [SETUP_HINT]
     if bench is not None:
         out["bench"] = {"path": args.write_bench, "text": bench}
     return out
+
+
+def _needs_setup(columns: dict[str, Any]) -> bool:
+    return any(o.status == "not run" and o.detail.startswith(NEEDS) for col in columns.values() for o in col.values())
 
 
 def _counts(col: dict[str, Any]) -> dict[str, int]:
@@ -151,6 +160,14 @@ def _counts(col: dict[str, Any]) -> dict[str, int]:
     for o in col.values():
         out[o.status] += 1
     return out
+
+
+def _width() -> int:
+    """Not a terminal: $COLUMNS if set (40..400), else 200 (rich's 80 would wrap every cell)."""
+    try:
+        return min(400, max(40, int(os.environ["COLUMNS"])))
+    except (KeyError, ValueError):
+        return 200
 
 
 def _print_table(checks: list[Any], columns: dict[str, Any]) -> None:
@@ -168,11 +185,15 @@ def _print_table(checks: list[Any], columns: dict[str, Any]) -> None:
         cells = []
         for name in ("emulator", "hardware"):
             o = columns.get(name, {}).get(c.key)
-            cells.append("-" if o is None else f"[{styles[o.status]}]{o.status}[/] {o.detail}".rstrip())
+            cells.append(
+                "-" if o is None else f"[{styles[o.status]}]{o.status}[/]" + (f": {o.detail}" if o.detail else "")
+            )
         table.add_row(c.device, c.name, *cells, ", ".join(c.facts))
-    console = Console(file=sys.stdout, width=200 if not sys.stdout.isatty() else None)
+    console = Console(file=sys.stdout, width=None if sys.stdout.isatty() else _width())
     console.print(table)
     summary = "; ".join(
         f"{name}: " + ", ".join(f"{n} {k}" for k, n in _counts(col).items()) for name, col in columns.items()
     )
     console.print(summary)
+    if _needs_setup(columns):
+        console.print(f"not run (needs: ...): {SETUP_HINT}")

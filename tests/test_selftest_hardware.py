@@ -32,7 +32,10 @@ def selftest(served: ServedDevices, *args: str) -> tuple[int, dict]:
     argv = [sys.executable, "-m", "sonarhil", "selftest", "--no-emulator", "--json", *args]
     proc = subprocess.run(served.expand(argv), env=served.env, capture_output=True, text=True, timeout=120)
     assert proc.returncode in (0, 1), proc.stderr
-    return proc.returncode, {row["key"]: row["hardware"] for row in json.loads(proc.stdout)["checks"]}
+    doc = json.loads(proc.stdout)
+    if any(row["hardware"]["detail"].startswith("needs: ") for row in doc["checks"]):
+        assert "--yes" in doc["notes"][0]  # says how to run them once set up
+    return proc.returncode, {row["key"]: row["hardware"] for row in doc["checks"]}
 
 
 @pytest.mark.usefixtures("shim_lib")
@@ -44,7 +47,7 @@ def test_every_port_of_a_served_bench_passes_and_set_ups_are_not_run_without_a_t
     not_run = {k for k, r in rows.items() if r["status"] == "not run"}
     assert not_run == SETUP_CHECKS | {k for k in rows if k.startswith("srf02-i2c/")}  # a serial-mode bench
     assert rows["cmps03/word_range_full_turn"]["detail"].startswith("needs: turn the compass slowly")
-    assert "--yes" in rows["srf02/units"]["detail"]  # says how to run it once set up
+    assert rows["srf02/units"]["detail"] == "needs: a flat target 30..300 cm straight in front of the SRF02"
     assert rows["srf02-i2c/registers"]["detail"] == "no SRF02 answers at 0x70 on the I2C bus"
     failed = {k: r["detail"] for k, r in rows.items() if r["status"] == "fail"}
     assert failed == {} and status == 0

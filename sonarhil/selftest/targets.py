@@ -20,6 +20,8 @@ from typing import Any
 from sonarhil.selftest.core import Check, NotRun
 
 Confirm = Callable[[str], bool]
+NEEDS = "needs: "  # a set-up not confirmed: the reason starts so, and SETUP_HINT says what to do
+SETUP_HINT = "a check that needs a set-up asks for it on a terminal; with --yes it runs as set up"
 
 
 @dataclass
@@ -264,7 +266,7 @@ class HardwareTarget(Target):
         if self.assume_setup:
             return
         if self.confirm is None:
-            raise NotRun(f"needs: {what} (run on a terminal to be asked, or --yes once it is in place)")
+            raise NotRun(f"{NEEDS}{what}")
         if not self.confirm(what):
             raise NotRun(f"skipped by the user: {what}")
 
