@@ -10,11 +10,14 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 # imported here, before pytester's in-process runs snapshot sys.modules: numpy (under the
 # emulators' world) cannot be imported twice in one process
 import emulators.world.world  # noqa: F401
 import sonarhil.testing  # noqa: F401
+from sonarhil.testing.findings import render_finding, select
 
 pytest_plugins = ["pytester"]
 
@@ -232,3 +235,28 @@ def test_typo(sonarhil_rig):
     )
     assert "unknown keyword(s) benchh" in result.stdout.str() + result.stderr.str()
     assert result.ret != 0
+
+
+# --- the verdict, on its own --------------------------------------------------------------
+
+LEVELS = {"info": 0, "warning": 1, "error": 2}  # written from docs/plugin.md, not from the code
+
+
+@given(
+    st.lists(st.sampled_from(["info", "warning", "error", None, "loud"]), max_size=8),
+    st.sampled_from(["info", "warning", "error", "never"]),
+)
+def test_fail_on_selects_the_findings_at_or_above_it(severities, fail_on):
+    found = [{"rule": "r", "t_ns": i, "severity": s} for i, s in enumerate(severities)]
+    want = [] if fail_on == "never" else [f for f in found if LEVELS.get(f["severity"], 2) >= LEVELS[fail_on]]
+    assert select(found, fail_on) == want
+
+
+def test_a_finding_reads_with_its_rule_fact_time_port_and_evidence():
+    line = render_finding(
+        {"rule": "srf02-serial-wait", "t_ns": 12_345_678, "port": "srf02", "message": "early", "severity": "warning",
+         "fact": "SRF02-TIMING-1", "evidence": {"waited_ns": 10}}
+    )  # fmt: skip
+    assert (
+        line == '[warning] srf02-serial-wait (SRF02-TIMING-1) at 12.346 ms on srf02: early; evidence: {"waited_ns": 10}'
+    )

@@ -37,13 +37,17 @@ def judge(
     found = []
     for f in check_trace(events, rules):
         d = dict(f.as_dict())
-        d.setdefault("severity", "error")
-        if d["severity"] is None:
+        if d.get("severity") is None:
             d["severity"] = "error"
         found.append(d)
-    if fail_on == "never":
-        return found, []
-    return found, [d for d in found if _rank(d["severity"]) >= SEVERITIES.index(fail_on)]
+    return found, select(found, fail_on)
+
+
+def select(found: Sequence[dict[str, Any]], fail_on: str) -> list[dict[str, Any]]:
+    """The findings that fail a test at ``fail_on``: at or above it (an unknown severity is an error)."""
+    if check_fail_on(fail_on) == "never":
+        return []
+    return [d for d in found if _rank(d.get("severity")) >= SEVERITIES.index(fail_on)]
 
 
 def render_finding(d: dict[str, Any]) -> str:
