@@ -101,21 +101,24 @@ def run(args: argparse.Namespace) -> int:
     if args.write_bench and hardware is None:
         raise ValueError("--write-bench needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
     columns: dict[str, Any] = {}
+    measured: dict[str, dict[str, Any]] = {}
     if not args.no_emulator:
         emulator = EmulatorTarget(args.bench, target_cm=args.target_cm)
         columns["emulator"] = run_checks(emulator, checks)
+        measured["emulator"] = emulator.records
     if hardware is not None:
         try:
             columns["hardware"] = run_checks(hardware, checks)
         finally:
             hardware.close()
+        measured["hardware"] = hardware.records
     bench = None
     if args.write_bench and hardware is not None:
         when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
         bench = bench_text(hardware.records, columns["hardware"], f"written by sonarhil selftest, {when}")
         _write_bench(Path(args.write_bench), bench)
     if args.json:
-        print(json.dumps(_as_json(checks, columns, bench, args), indent=1))
+        print(json.dumps({**_as_json(checks, columns, bench, args), "measured": measured}, indent=1))
     else:
         _print_table(checks, columns)
         if bench is not None:

@@ -8,6 +8,8 @@ ranging command breaks docs/devices/srf02.md SRF02-TIMING-1 (the rule srf02-seri
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -260,3 +262,19 @@ def test_a_finding_reads_with_its_rule_fact_time_port_and_evidence():
     assert (
         line == '[warning] srf02-serial-wait (SRF02-TIMING-1) at 12.346 ms on srf02: early; evidence: {"waited_ns": 10}'
     )
+
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "plugin.md"
+
+
+def test_the_documented_user_test_file_passes_and_fails_as_the_page_says(pytester):
+    """docs/plugin.md's (and the README's) complete test file, as written; then with 10 ms."""
+    code = re.search(r"```python\n(# test_ranger.py.*?)```", DOC.read_text(), re.S).group(1)
+    pytester.makepyfile(test_ranger=code)
+    pytester.runpytest("-p", "no:cacheprovider").assert_outcomes(passed=1)
+    pytester.makepyfile(test_ranger=code.replace("sleep_ns(70_000_000)", "sleep_ns(10_000_000)"))
+    result = pytester.runpytest("-p", "no:cacheprovider")
+    result.assert_outcomes(failed=1)
+    out = result.stdout.str()
+    assert "assert 0 == 100" in out and "sonarhil findings" in out
+    assert "srf02-serial-wait" in out and "only 10.000 ms after ranging started" in out
