@@ -118,3 +118,17 @@ def test_bad_options_are_one_line_and_exit_2(capsys, argv, message):
     assert main(["selftest", *argv]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("answer", "confirmed"), [("", True), ("y", True), ("s", False), ("no", False), (None, False)])
+def test_the_terminal_prompt_says_the_set_up_and_takes_enter_as_yes(monkeypatch, capsys, answer, confirmed):
+    from sonarhil.selftest import targets
+
+    def fake_input() -> str:
+        if answer is None:
+            raise EOFError
+        return answer
+
+    monkeypatch.setattr("builtins.input", fake_input)
+    assert targets.ask("turn the compass") is confirmed
+    assert "set-up needed: turn the compass" in capsys.readouterr().err

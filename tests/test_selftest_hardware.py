@@ -93,3 +93,34 @@ def test_a_part_that_differs_is_written_into_a_bench_that_makes_the_emulator_mat
     )
     emulated = {row["key"]: row["emulator"]["status"] for row in json.loads(proc.stdout)["checks"]}
     assert {k for k, s in emulated.items() if s == "fail"} == {"srf02-i2c/busy_65ms", "srf02-i2c/silent_while_ranging"}
+
+
+@pytest.mark.usefixtures("shim_lib")
+def test_a_set_up_is_asked_for_and_a_no_is_not_run():
+    """On a terminal each set-up is asked for in words; declined, the check is not run."""
+    from sonarhil.selftest.runner import all_checks, run_checks
+    from sonarhil.selftest.targets import HardwareTarget
+
+    asked = []
+
+    def confirm(what: str) -> bool:
+        asked.append(what)
+        return what.startswith("a flat target")
+
+    wanted = {"srf02/units", "srf02/address_change_round_trip"}
+    with ServedDevices() as served:
+        target = HardwareTarget(port=served.placeholders["srf02_tty"], confirm=confirm)
+        try:
+            outcomes = run_checks(target, [c for c in all_checks() if c.key in wanted])
+        finally:
+            target.close()
+    assert asked == [
+        "a flat target 30..300 cm straight in front of the SRF02",
+        "only this SRF02 on the serial line, at address 0: its stored address goes to 1 and back to 0",
+    ]
+    assert outcomes["srf02/units"].status == "pass"
+    assert outcomes["srf02/address_change_round_trip"].as_dict() == {
+        "status": "not run",
+        "detail": "skipped by the user: only this SRF02 on the serial line, at address 0: its stored address goes "
+        "to 1 and back to 0",
+    }

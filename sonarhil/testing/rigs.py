@@ -74,7 +74,7 @@ class VirtualRig:
                 "motion": self.world.motion_source(),
             }
         all_sources.update(sources or {})
-        self.rig = self.bench.build_rig(self.clock) if not all_sources else self._build(all_sources)
+        self.rig = self._build(all_sources)
         self.trace_path = None if trace_path is None else Path(trace_path)
         described = {**(header or {}), **self.rig.description}
         if self.scenario is not None:
@@ -92,6 +92,7 @@ class VirtualRig:
         self.closed = False
 
     def _build(self, sources: dict[str, Any]) -> Any:
+        """`Bench.build_rig` with the scenario's (or the caller's) sources."""
         from emulators.rig import build_rig
 
         b = self.bench
