@@ -123,7 +123,7 @@ def _judge(item: pytest.Item, used: list[_Used]) -> tuple[list[str], list[str]]:
     every: list[str] = []
     failing: list[str] = []
     for u in used:
-        u.devices.close()  # a served rig's threads stop, so its trace is complete
+        u.devices.complete_trace()
         found, bad = judge(u.devices.events, fail_on=fail_on, rules=rules)
         every += [render_finding(d) for d in found]
         failing += [render_finding(d) for d in bad]

@@ -185,6 +185,28 @@ def test_no_world(sonarhil_rig):
     result.assert_outcomes(passed=2)
 
 
+def test_the_rig_stays_open_for_the_tests_own_fixture_teardown(pytester):
+    """The rules judge the trace after the call; a user fixture built on the rig still talks to
+    the devices in its teardown (a driver's closing command), and that is not an error."""
+    result = run(
+        pytester,
+        """
+@pytest.fixture
+def ranger(sonarhil_rig):
+    port = sonarhil_rig.serial("srf02")
+    yield port
+    port.write(bytes([0, 0x5D]))  # get version on the way out (SRF02-CMD-5)
+    assert len(port.read(1)) == 1
+
+@pytest.mark.sonarhil
+def test_uses_the_fixture(ranger):
+    ranger.write(bytes([0, 0x5D]))
+    assert len(ranger.read(1)) == 1
+""",
+    )
+    result.assert_outcomes(passed=1)
+
+
 def test_the_marker_alone_brings_a_rig_whose_plain_url_user_code_can_open(pytester):
     result = run(
         pytester,

@@ -156,6 +156,10 @@ class VirtualRig:
     def events(self) -> list[dict[str, Any]]:
         return list(self.trace.events or [])
 
+    def complete_trace(self) -> None:
+        """Nothing to wait for: in virtual time every event is traced as it happens (the ports
+        stay open for the test's own fixtures' teardown)."""
+
     def close(self) -> None:
         if self.closed:
             return
@@ -223,6 +227,10 @@ class ServedDevices:
     @property
     def events(self) -> list[dict[str, Any]]:
         return list(self.trace.events or [])
+
+    def complete_trace(self) -> None:
+        """Stop serving: the ptys' and the shim server's threads trace until they stop."""
+        self.close()
 
     def close(self) -> None:
         if not self.closed:
