@@ -100,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
     hardware = _hardware(args)
     if args.write_bench and hardware is None:
         raise ValueError("--write-bench needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
+    if hardware is not None:
+        hardware.open_all()  # a wrong path is a usage error, before anything runs
     columns: dict[str, Any] = {}
     measured: dict[str, dict[str, Any]] = {}
     if not args.no_emulator:

@@ -112,6 +112,8 @@ def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_p
         (["--spi", "/dev/spi"], "--spi must be /dev/spidevB.C"),
         (["--target-cm", "0"], "--target-cm must be a distance"),
         (["--i2c-bus", "-1"], "--i2c-bus must be 0..1023"),
+        (["--port", "/nonexistent/ttyUSB9"], "--port /nonexistent/ttyUSB9: cannot open:"),
+        (["--i2c-bus", "1000"], "--i2c-bus 1000: cannot open: No such file or directory"),
     ],
 )
 def test_bad_options_are_one_line_and_exit_2(capsys, argv, message):

@@ -262,6 +262,26 @@ class HardwareTarget(Target):
             self._open["spi"] = dev
         return self._open["spi"]
 
+    def open_all(self) -> None:
+        """Open every port given, so a wrong path is a usage error (ValueError naming the option)
+        before any check runs, not a failed check."""
+        given = (
+            ("--port", self.port_path, self.srf02_serial),
+            ("--tic-port", self.tic_path, self.tic_serial),
+            ("--i2c-bus", self.i2c_number, self.i2c),
+            ("--spi", self.spi_path, self.spi),
+        )
+        for option, value, opener in given:
+            if value is None:
+                continue
+            try:
+                opener()
+            except NotRun:
+                pass  # e.g. no spidev module: each SPI check says so
+            except OSError as exc:
+                self.close()
+                raise ValueError(f"{option} {value}: cannot open: {exc.strerror or exc}") from None
+
     def setup(self, what: str, emulate: Callable[[], None] | None = None) -> None:
         if self.assume_setup:
             return
