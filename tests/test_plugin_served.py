@@ -6,6 +6,7 @@ uses: pyserial on the SRF02's pty, smbus2 on /dev/i2c-1 through the shim."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 
@@ -59,6 +60,47 @@ def test_hurries(sonarhil_served):
     result.assert_outcomes(passed=1, failed=1)
     out = result.stdout.str()
     assert "test_hurries" in out and "srf02-serial-wait" in out and "test_hurries.served.jsonl" in out
+
+
+C_DRIVER = r"""
+#include <fcntl.h>
+#include <linux/i2c-dev.h>
+#include <stdio.h>
+#include <sys/ioctl.h>
+#include <unistd.h>
+
+int main(int argc, char **argv) {  /* the CMPS03's revision, register 0, over i2c-dev */
+    if (argc != 2) return 2;
+    int fd = open(argv[1], O_RDWR);
+    if (fd < 0) { perror("open"); return 1; }
+    if (ioctl(fd, I2C_SLAVE, 0x60) < 0) { perror("ioctl"); return 1; }
+    unsigned char reg = 0, rev = 0;
+    if (write(fd, &reg, 1) != 1 || read(fd, &rev, 1) != 1) { perror("i2c"); return 1; }
+    printf("%d\n", rev);
+    return 0;
+}
+"""
+
+
+@pytest.mark.usefixtures("shim_lib")
+def test_a_c_driver_built_by_the_test_runs_against_the_served_compass(pytester):
+    """The docs' use: a C program (unchanged, plain open/ioctl/read/write on /dev/i2c-1) run
+    with subprocess against the served devices; CMPS03-DEC-1: register 0 reads 14."""
+    gcc = shutil.which("gcc")
+    assert gcc, "gcc is needed (.ci/run installs it)"
+    (pytester.path / "rev.c").write_text(C_DRIVER)
+    subprocess.run([gcc, "-O1", "-o", "rev", "rev.c"], cwd=pytester.path, check=True, timeout=120)
+    pytester.makepyfile(
+        test_user="""
+import pytest
+
+@pytest.mark.sonarhil
+def test_c_driver(sonarhil_served):
+    proc = sonarhil_served.run(["./rev", "{i2c_dev}"], capture_output=True, text=True)
+    assert (proc.returncode, proc.stdout) == (0, "14\\n"), proc.stderr
+"""
+    )
+    pytester.runpytest("-p", "no:cacheprovider").assert_outcomes(passed=1)
 
 
 def test_served_refuses_a_scenario(pytester):
