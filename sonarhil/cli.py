@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "check": "check",
     "conform": "conform",
     "golden": "golden",
+    "selftest": "selftest_cmd",
 }
 
 DESCRIPTION = """\
