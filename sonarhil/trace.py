@@ -1,0 +1,136 @@
+"""`sonarhil trace show|diff|vcd|import|replay`: the trace tools.
+
+One subcommand with sub-verbs, each a small function here over the modules that do the work:
+the decoding in `protocol.describe`, the streaming reader in `protocol.trace_stream`, the diff,
+VCD export and capture import in `conformance.trace_*`, the replay in `sonarhil.replay`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Callable
+
+from protocol.describe import Describer, hex_summary
+from protocol.trace import TraceFormatError
+from protocol.trace_stream import TraceStream
+from sonarhil.options import HelpFormatter
+
+DESCRIPTION = """\
+Tools for recorded traces (the JSON Lines files of sonarhil run, serve --trace, exec --trace,
+the golden traces in traces/, or an imported logic-analyser capture; docs/trace.md):
+
+  show     a readable listing with each transaction decoded (streams: any size)
+  diff     a semantic comparison of two traces, per port and transaction
+  vcd      line-level waveforms (UART, I2C, SPI) for GTKWave, PulseView or sigrok-cli
+  import   a sigrok-cli decoder capture turned into a trace, for sonarhil check
+  replay   serve the recorded devices to a program and fail on the first request that differs
+
+Times (--from, --to) are a number with a unit: 12.5ms, 3s, 250us, 100ns (no unit: ms)."""
+
+EPILOG = """\
+examples:
+  sonarhil trace show traces/srf02-serial.jsonl
+  sonarhil trace show run.jsonl --port i2c --from 100ms --to 2s --kind i2c
+"""
+
+_UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000}
+
+
+def time_ns(text: str) -> int:
+    """``12.5ms`` / ``3s`` / ``250us`` / ``100ns`` / ``7`` (ms) -> integer ns (an argparse type)."""
+    m = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*(ns|us|ms|s)?\s*", text)
+    if m is None:
+        raise argparse.ArgumentTypeError(f"a time is a number with ns, us, ms or s, got {text!r}")
+    return round(float(m.group(1)) * _UNITS[m.group(2) or "ms"])
+
+
+def open_trace(path: str) -> TraceStream:
+    """A trace stream, every problem a ValueError naming the file (exit 2)."""
+    try:
+        return TraceStream(path)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such trace file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a trace file") from None
+    except TraceFormatError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+# --- show ------------------------------------------------------------------------------------
+
+
+def _add_show(verbs: argparse._SubParsersAction) -> None:
+    p = verbs.add_parser(
+        "show",
+        help="a readable, filtered listing with decoded meaning",
+        description="List a trace's events, one a line: time (ms), port, kind, the bytes, and what they "
+        "meant to the device (SRF02 commands and ranges, Tic commands and variables, CMPS03 bearings, "
+        "ADNS-3080 registers). Streams: constant memory on any size. Decoding state (a command waiting "
+        "for its reply) is kept across the filters, so a filtered line reads as it would unfiltered.",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("trace", metavar="TRACE")
+    p.add_argument("--port", action="append", metavar="P", help="only this port (repeat for more)")
+    p.add_argument("--kind", action="append", metavar="K", help="only this kind: serial, i2c, spi, line, truth, ...")
+    p.add_argument("--from", dest="t_from", type=time_ns, metavar="T", help="only events at or after T")
+    p.add_argument("--to", dest="t_to", type=time_ns, metavar="T", help="only events at or before T")
+    p.set_defaults(verb=show)
+
+
+def show(args: argparse.Namespace) -> int:
+    describer = Describer()
+    shown = total = 0
+    with open_trace(args.trace) as stream:
+        rig = stream.header.get("rig") or {}
+        print(
+            f"# {args.trace}: trace version {stream.header['version']}, seed {stream.header.get('seed')}"
+            + (f", {rig['summary']}" if "summary" in rig else "")
+        )
+        try:
+            for ev in stream:
+                total += 1
+                text = describer.describe(ev)  # every event: the state stays right under any filter
+                if args.port and ev["port"] not in args.port:
+                    continue
+                if args.kind and ev["kind"] not in args.kind:
+                    continue
+                t = ev["t_ns"]
+                if (args.t_from is not None and t < args.t_from) or (args.t_to is not None and t > args.t_to):
+                    continue
+                shown += 1
+                raw = hex_summary(ev)
+                direction = {"host>dev": ">", "dev>host": "<"}.get(ev.get("dir", ""), " ")
+                print(f"{t / 1e6:14.6f}  {ev['port']:<8} {ev['kind']:<9}{direction} {raw:<26} {text}")
+        except TraceFormatError as exc:
+            raise ValueError(f"{args.trace}: {exc}") from None
+        print(f"# {shown} of {total} events shown" + ("; the last line was cut short" if stream.torn_tail else ""))
+    return 0
+
+
+# --- the subcommand ----------------------------------------------------------------------------
+
+VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "trace",
+        help="show, diff, export (VCD), import and replay recorded traces",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=HelpFormatter,
+    )
+    verbs = parser.add_subparsers(dest="verb_name", required=True, title="verbs", metavar="VERB")
+    for add in VERBS:
+        add(verbs)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return int(args.verb(args))
+    except BrokenPipeError:  # `sonarhil trace show big.jsonl | head`
+        sys.stderr.close()
+        return 0
