@@ -12,6 +12,7 @@ import re
 import sys
 from collections.abc import Callable
 
+from conformance.trace_diff import Item, diff_items, items_by_port, report
 from protocol.describe import Describer, hex_summary
 from protocol.trace import TraceFormatError
 from protocol.trace_stream import TraceStream
@@ -33,6 +34,7 @@ EPILOG = """\
 examples:
   sonarhil trace show traces/srf02-serial.jsonl
   sonarhil trace show run.jsonl --port i2c --from 100ms --to 2s --kind i2c
+  sonarhil trace diff old.jsonl new.jsonl --tolerance-us 50 --ignore kind=truth
 """
 
 _UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000}
@@ -109,9 +111,59 @@ def show(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- diff ------------------------------------------------------------------------------------
+
+
+def _add_diff(verbs: argparse._SubParsersAction) -> None:
+    p = verbs.add_parser(
+        "diff",
+        help="a semantic diff per port and transaction (exit 0 equal, 1 different, 2 unreadable)",
+        description="Compare two traces per port and per transaction: serial bytes one by one (however "
+        "they were chunked), I2C/SPI transactions, line changes and annotations, each with its time "
+        "compared within --tolerance-us. Missing and extra transactions are aligned, not counted as "
+        "shifts. Prints the first divergence (the earliest in time) with the items before it and a "
+        "summary per port. Exit status: 0 equal, 1 different, 2 a trace cannot be read.",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("a", metavar="A", help="the reference trace")
+    p.add_argument("b", metavar="B", help="the trace compared with it")
+    p.add_argument("--tolerance-us", type=int, default=0, metavar="N", help="times may differ by N us (default 0)")
+    p.add_argument(
+        "--ignore",
+        action="append",
+        default=[],
+        metavar="FIELD",
+        help="leave this event field out of the comparison (src, why, rx, ...); kind=K drops events of kind K "
+        "(kind=truth); repeat for more",
+    )
+    p.add_argument("--port", action="append", metavar="P", help="compare only this port (repeat for more)")
+    p.set_defaults(verb=diff)
+
+
+def _read_all(path: str, **kw: object) -> dict[str, list[Item]]:
+    with open_trace(path) as stream:
+        try:
+            return items_by_port(stream, **kw)  # type: ignore[arg-type]
+        except TraceFormatError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+
+def diff(args: argparse.Namespace) -> int:
+    if args.tolerance_us < 0:
+        raise ValueError("--tolerance-us must be >= 0")
+    kinds = [x.split("=", 1)[1] for x in args.ignore if x.startswith("kind=")]
+    fields = [x for x in args.ignore if not x.startswith("kind=")]
+    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port}
+    a, b = _read_all(args.a, **kw), _read_all(args.b, **kw)
+    tolerance_ns = args.tolerance_us * 1000
+    result = diff_items(a, b, tolerance_ns)
+    print("\n".join(report(result, args.a, args.b, tolerance_ns)))
+    return 0 if result.equal else 1
+
+
 # --- the subcommand ----------------------------------------------------------------------------
 
-VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show]
+VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
