@@ -35,6 +35,7 @@ examples:
   sonarhil trace show traces/srf02-serial.jsonl
   sonarhil trace show run.jsonl --port i2c --from 100ms --to 2s --kind i2c
   sonarhil trace diff old.jsonl new.jsonl --tolerance-us 50 --ignore kind=truth
+  sonarhil trace vcd run.jsonl run.vcd --i2c-khz 400
 """
 
 _UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000}
@@ -161,9 +162,52 @@ def diff(args: argparse.Namespace) -> int:
     return 0 if result.equal else 1
 
 
+# --- vcd -------------------------------------------------------------------------------------
+
+
+def _add_vcd(verbs: argparse._SubParsersAction) -> None:
+    p = verbs.add_parser(
+        "vcd",
+        help="line-level waveforms (UART, I2C, SPI) as a VCD file",
+        description="Draw a trace's wires at the trace's timing into a VCD file for GTKWave, PulseView or "
+        "sigrok-cli: per serial port a wire per direction (<port>_h2d, <port>_d2h) with the recorded line "
+        "settings and breaks; I2C <port>_scl/<port>_sda (start, repeated start, address and R/W, ACK/NAK, "
+        "stop); SPI <port>_sck/_mosi/_miso/_cs in the recorded mode. Non-alphanumerics in names become _. "
+        "A waveform that cannot start at its recorded time (the wires are still busy with the previous "
+        "one) is shifted later; the VCD header comment counts and lists the shifts. VCD time is the "
+        "trace's t_ns plus a 10 us lead-in.",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("trace", metavar="TRACE")
+    p.add_argument("out", metavar="OUT.vcd")
+    p.add_argument("--i2c-khz", type=float, default=100.0, metavar="K", help="I2C clock in kHz (default 100)")
+    p.add_argument(
+        "--spi-mhz", type=float, default=None, metavar="M", help="SPI clock in MHz (default: each transfer's speed_hz)"
+    )
+    p.set_defaults(verb=vcd)
+
+
+def vcd(args: argparse.Namespace) -> int:
+    from conformance.trace_vcd import Options, export
+
+    if not 0 < args.i2c_khz <= 5000 or (args.spi_mhz is not None and not 0 < args.spi_mhz <= 500):
+        raise ValueError("--i2c-khz must be in (0, 5000] and --spi-mhz in (0, 500]")
+    open_trace(args.trace).close()  # a clear error before the output file is created
+    try:
+        with open(args.out, "w", encoding="ascii", newline="\n") as out:
+            plan = export(args.trace, out, Options(args.i2c_khz, args.spi_mhz))
+    except TraceFormatError as exc:
+        raise ValueError(f"{args.trace}: {exc}") from None
+    print(
+        f"{args.out}: {plan.events} events, {len(plan.init)} signals ({', '.join(sorted(plan.init))}), "
+        f"{plan.edges} edges; {plan.shifted} events shifted later (see the VCD header comment)"
+    )
+    return 0
+
+
 # --- the subcommand ----------------------------------------------------------------------------
 
-VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff]
+VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff, _add_vcd]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -1,0 +1,166 @@
+"""`sonarhil trace vcd`: every golden trace exported to VCD and decoded by Debian's sigrok-cli
+(uart 2 stop bits for the SRF02 (SRF02-SERIAL-1), 1 for the Tic, i2c, spi mode 3 for the
+ADNS-3080): the decoded bytes, addresses and ACK/NAKs must equal the trace's. The expectations
+are built here from the trace events, independently of the VCD writer and of trace import."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from conformance.trace_vcd import LEAD_NS, Options, export, signal_name
+from protocol.trace import read_trace
+from sonarhil import cli
+
+TRACES = Path(__file__).resolve().parent.parent / "traces"
+GOLDEN = sorted(TRACES.glob("*.jsonl"))
+SIGROK = shutil.which("sigrok-cli")
+
+
+def sigrok(vcd: Path, downsample: int, *decoders: str, shown: str) -> list[dict]:
+    """Annotation B/E events, B only, in start order (ties: file order)."""
+    assert SIGROK, "sigrok-cli is needed (apt-get install sigrok-cli; .ci/run installs it)"
+    argv = [SIGROK, "-I", f"vcd:downsample={downsample}", "-i", str(vcd)]
+    for d in decoders:
+        argv += ["-P", d]
+    out = subprocess.run(
+        [*argv, "-A", shown, "--protocol-decoder-jsontrace"], capture_output=True, text=True, check=True, timeout=120
+    ).stdout
+    begins = [e for e in json.loads(out)["traceEvents"] if e["ph"] == "B"]
+    return sorted(begins, key=lambda e: e["ts"])
+
+
+def expected_i2c(events: list[dict]) -> list[str]:
+    """The i2c decoder's Address/Data row for each transaction, from the I2C spec."""
+    out = []
+    for ev in events:
+        out.append("Start")
+        for n, msg in enumerate(ev["msgs"]):
+            if n:
+                out.append("Start repeat")
+            rw = "read" if msg["op"] == "r" else "write"
+            out.append(f"Address {rw}: {msg['addr']:02X}")
+            if msg.get("nak"):
+                out.append("NACK")
+                break
+            out.append("ACK")
+            data = bytes.fromhex(msg["data"])
+            for i, b in enumerate(data):
+                out.append(f"Data {rw}: {b:02X}")
+                out.append("NACK" if rw == "read" and i == len(data) - 1 else "ACK")
+        out.append("Stop")
+    return out
+
+
+@pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.stem)
+def test_golden_trace_vcd_decodes_to_the_trace(tmp_path, path):
+    trace = read_trace(path)
+    vcd = tmp_path / "t.vcd"
+    with open(vcd, "w") as f:
+        export(path, f)
+    by_kind: dict[str, list[dict]] = {}
+    for ev in trace.events:
+        by_kind.setdefault(ev["kind"], []).append(ev)
+    checked = 0
+    for port in sorted({e["port"] for e in by_kind.get("serial", [])}):
+        stop = 2 if "srf02" in port else 1
+        h2d, d2h = signal_name(port, "h2d"), signal_name(port, "d2h")
+        anns = sigrok(vcd, 10, f"uart:rx={h2d}:tx={d2h}:baudrate=9600:stop_bits={stop}.0", shown="uart=rx-data:tx-data")
+        for row, direction in (("RX", "host>dev"), ("TX", "dev>host")):
+            want = "".join(e["data"] for e in by_kind["serial"] if e["port"] == port and e["dir"] == direction)
+            got = "".join(a["name"] for a in anns if a["tid"] == row).lower()
+            assert got == want, (port, direction)
+            checked += len(want) // 2
+    if "i2c" in by_kind:
+        anns = sigrok(vcd, 100, "i2c:scl=i2c_scl:sda=i2c_sda", shown="i2c=addr-data")
+        got = [a["name"] for a in anns if a["name"] not in ("Read", "Write")]
+        assert got == expected_i2c(by_kind["i2c"])
+        checked += len(got)
+    if "spi" in by_kind:
+        p = "spi0_0"
+        anns = sigrok(
+            vcd,
+            10,
+            f"spi:clk={p}_sck:mosi={p}_mosi:miso={p}_miso:cs={p}_cs:cpol=1:cpha=1",
+            shown="spi=mosi-transfer:miso-transfer",
+        )
+        tx = [a["name"].replace(" ", "").lower() for a in anns if a["tid"] == "MOSI transfer"]
+        rx = [a["name"].replace(" ", "").lower() for a in anns if a["tid"] == "MISO transfer"]
+        assert tx == [e["tx"] for e in by_kind["spi"]] and rx == [e["rx"] for e in by_kind["spi"]]
+        assert {e["mode"] for e in by_kind["spi"]} == {3}
+        checked += len(tx)
+    assert checked > 10
+
+
+def test_serial_bytes_are_drawn_at_their_recorded_times(tmp_path):
+    """No shift on a serial line: the first start bit of each event falls at t_ns + the lead-in."""
+    path = TRACES / "srf02-serial.jsonl"
+    vcd = tmp_path / "s.vcd"
+    with open(vcd, "w") as f:
+        plan = export(path, f)
+    assert plan.shifted == 0
+    anns = sigrok(vcd, 10, "uart:rx=srf02_h2d:tx=srf02_d2h:baudrate=9600:stop_bits=2.0", shown="uart=rx-start:tx-start")
+    starts = [round(a["ts"] * 1000) - LEAD_NS for a in anns]  # 10 ns samples
+    firsts = [e["t_ns"] for e in read_trace(path).events if e["kind"] == "serial"]
+    for t in firsts:
+        assert any(0 <= t - s < 10 for s in starts), t
+
+
+def test_overlapping_i2c_transactions_are_shifted_later_and_noted(tmp_path):
+    """At 10 kHz the SRF02 session's transactions overlap: each is drawn after the previous one
+    ends, never earlier than recorded, and the header comment says so."""
+    vcd = tmp_path / "slow.vcd"
+    with open(vcd, "w") as f:
+        plan = export(TRACES / "srf02-i2c.jsonl", f, Options(i2c_khz=10))
+    assert plan.shifted > 0
+    head = vcd.read_text().split("$end", 1)[0]
+    assert f"{plan.shifted} events shifted later" in head and "drawn at" in head
+    anns = sigrok(vcd, 1000, "i2c:scl=i2c_scl:sda=i2c_sda", shown="i2c=addr-data")
+    got = [a["name"] for a in anns if a["name"] not in ("Read", "Write")]
+    assert got == expected_i2c([e for e in read_trace(TRACES / "srf02-i2c.jsonl").events if e["kind"] == "i2c"])
+
+
+def test_a_nak_and_a_break_and_parity_are_drawn(tmp_path):
+    head = '{"format":"sonarhil-trace","version":1,"rig":{},"seed":0}'
+    events = [
+        {
+            "t_ns": 0,
+            "port": "i2c",
+            "kind": "i2c",
+            "addr": 0x61,
+            "msgs": [{"addr": 0x61, "op": "w", "nak": True}],
+            "ack": False,
+        },
+        {"t_ns": 0, "port": "tic", "kind": "line", "baud": 9600, "bits": 8, "parity": "E", "stop": 1},
+        {"t_ns": 1_000_000, "port": "tic", "kind": "serial", "dir": "host>dev", "data": "a1"},
+        {
+            "t_ns": 3_000_000,
+            "port": "tic",
+            "kind": "line",
+            "why": "break",
+            "duration_ns": 5_000_000,
+            "baud": 9600,
+            "bits": 8,
+            "parity": "E",
+            "stop": 1,
+        },
+    ]
+    path = tmp_path / "t.jsonl"
+    path.write_text("\n".join([head, *map(json.dumps, events)]) + "\n")
+    vcd = tmp_path / "t.vcd"
+    assert cli.main(["trace", "vcd", str(path), str(vcd)]) == 0
+    i2c = [a["name"] for a in sigrok(vcd, 100, "i2c:scl=i2c_scl:sda=i2c_sda", shown="i2c=addr-data")]
+    assert [n for n in i2c if n not in ("Read", "Write")] == ["Start", "Address write: 61", "NACK", "Stop"]
+    uart = sigrok(vcd, 10, "uart:rx=tic_h2d:baudrate=9600:parity=even", shown="uart=rx-data:rx-parity-ok:rx-break")
+    names = [a["name"] for a in uart]
+    assert "A1" in names and any("break" in n.lower() for n in names) and any("parity" in n.lower() for n in names)
+
+
+def test_vcd_refuses_an_unreadable_trace_without_writing(tmp_path, capsys):
+    out = tmp_path / "o.vcd"
+    assert cli.main(["trace", "vcd", str(tmp_path / "none.jsonl"), str(out)]) == 2
+    assert not out.exists() and "no such trace file" in capsys.readouterr().err
