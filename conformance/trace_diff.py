@@ -24,6 +24,8 @@ from typing import Any
 from protocol.describe import Describer, hex_summary
 
 SKIP = ("t_ns", "port")
+# --bus-only: what crossed the wires, nothing a recorder adds (a capture has no op, byte_ns, src ...)
+BUS_FIELDS = {"serial": ("dir", "data"), "i2c": ("addr", "msgs", "ack"), "spi": ("tx", "rx")}
 
 
 @dataclass(frozen=True)
@@ -80,8 +82,10 @@ def items_by_port(
     ignore_fields: Iterable[str] = (),
     ignore_kinds: Iterable[str] = (),
     ports: Iterable[str] | None = None,
+    bus_only: bool = False,
 ) -> dict[str, list[Item]]:
-    """Each port's items in recorded order (see the module doc)."""
+    """Each port's items in recorded order (see the module doc); ``bus_only``: only serial, I2C
+    and SPI events, and only their wire content (`BUS_FIELDS`)."""
     fields, kinds = frozenset(ignore_fields), frozenset(ignore_kinds)
     wanted = None if ports is None else frozenset(ports)
     describer = Describer()
@@ -90,7 +94,10 @@ def items_by_port(
         text = describer.describe(ev)
         if ev["kind"] in kinds or (wanted is not None and ev["port"] not in wanted):
             continue
-        rest = {k: v for k, v in ev.items() if k not in SKIP and k not in fields}
+        if bus_only and ev["kind"] not in BUS_FIELDS:
+            continue
+        keep = BUS_FIELDS[ev["kind"]] if bus_only else None
+        rest = {k: v for k, v in ev.items() if k not in SKIP and k not in fields and (keep is None or k in keep)}
         lst = out.setdefault(ev["port"], [])
         if ev["kind"] == "serial" and "data" in rest:
             data = bytes.fromhex(rest.pop("data"))

@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 
 from conformance.trace_diff import Item, diff_items, items_by_port, report
 from protocol.describe import Describer, hex_summary
@@ -36,6 +38,8 @@ examples:
   sonarhil trace show run.jsonl --port i2c --from 100ms --to 2s --kind i2c
   sonarhil trace diff old.jsonl new.jsonl --tolerance-us 50 --ignore kind=truth
   sonarhil trace vcd run.jsonl run.vcd --i2c-khz 400
+  sonarhil trace import capture.sr -o capture.jsonl --line "srf02=9600 8N2"
+  sonarhil trace import annotations.json --port uart-1=srf02 -o capture.jsonl
 """
 
 _UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000}
@@ -138,6 +142,12 @@ def _add_diff(verbs: argparse._SubParsersAction) -> None:
         "(kind=truth); repeat for more",
     )
     p.add_argument("--port", action="append", metavar="P", help="compare only this port (repeat for more)")
+    p.add_argument(
+        "--bus-only",
+        action="store_true",
+        help="compare only what crossed the wires (serial dir/data, I2C addr/msgs/ack, SPI tx/rx): a capture "
+        "against an emulated session",
+    )
     p.set_defaults(verb=diff)
 
 
@@ -154,7 +164,7 @@ def diff(args: argparse.Namespace) -> int:
         raise ValueError("--tolerance-us must be >= 0")
     kinds = [x.split("=", 1)[1] for x in args.ignore if x.startswith("kind=")]
     fields = [x for x in args.ignore if not x.startswith("kind=")]
-    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port}
+    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port, "bus_only": args.bus_only}
     a, b = _read_all(args.a, **kw), _read_all(args.b, **kw)
     tolerance_ns = args.tolerance_us * 1000
     result = diff_items(a, b, tolerance_ns)
@@ -205,9 +215,126 @@ def vcd(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- import ----------------------------------------------------------------------------------
+
+IMPORT_FORMATS = ("sigrok-annotations", "vcd", "sr")
+
+
+def _pairs(values: list[str], what: str) -> dict[str, str]:
+    out = {}
+    for v in values:
+        key, sep, val = v.partition("=")
+        if not sep or not key or not val:
+            raise ValueError(f"{what} must look like NAME=VALUE, got {v!r}")
+        out[key] = val
+    return out
+
+
+def _add_import(verbs: argparse._SubParsersAction) -> None:
+    p = verbs.add_parser(
+        "import",
+        help="a logic-analyser capture (via sigrok-cli's decoders) into a trace",
+        description="Turn a capture into a trace that sonarhil check, show and diff take. Formats: "
+        "sigrok-annotations, the JSON that sigrok-cli prints with --protocol-decoder-jsontrace for its "
+        "uart (rx= the host-to-device wire, tx= the other), i2c and spi decoders (name each decoder "
+        "instance's port with --port uart-1=srf02; i2c-1 defaults to i2c, spi-1 to spi); vcd and sr, a "
+        "capture that import runs through sigrok-cli itself, choosing decoders by channel name "
+        "(<port>_h2d/_d2h, _scl/_sda, _sck/_mosi/_miso/_cs, as trace vcd writes them; --channels renames a "
+        "capture's channels, e.g. D0=srf02_h2d). A VCD written by trace vcd has its 10 us lead-in removed.",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("capture", metavar="CAPTURE")
+    p.add_argument("-o", "--output", required=True, metavar="TRACE", help="the trace to write")
+    p.add_argument("--format", choices=IMPORT_FORMATS, help="default: by extension (.vcd, .sr; else annotations)")
+    p.add_argument(
+        "--port",
+        action="append",
+        default=[],
+        metavar="X=NAME",
+        help="name a decoder instance's or a channel prefix's port (uart-1=srf02, spi0_0=spi0.0); repeat for more",
+    )
+    p.add_argument(
+        "--line",
+        action="append",
+        default=[],
+        metavar="PORT=SETTINGS",
+        help="a serial port's line settings, e.g. 'srf02=9600 8N2' (default: SRF02 9600 8N2, Tic and others 9600 8N1)",
+    )
+    p.add_argument(
+        "--spi-mode",
+        action="append",
+        default=[],
+        metavar="PORT=M",
+        help="an SPI port's mode 0..3 (default 3, the ADNS-3080's)",
+    )
+    p.add_argument("--channels", metavar="SPEC", help="passed to sigrok-cli -C (vcd, sr): select and rename channels")
+    p.add_argument(
+        "--downsample",
+        type=int,
+        default=10,
+        metavar="N",
+        help="vcd: sigrok's downsample factor (default 10: 100 MHz from a 1 ns VCD)",
+    )
+    p.add_argument(
+        "--t0-us",
+        type=float,
+        default=None,
+        metavar="T",
+        help="subtract T us from every time (default: a trace vcd lead-in, else 0)",
+    )
+    p.set_defaults(verb=import_)
+
+
+def import_(args: argparse.Namespace) -> int:
+    from conformance import trace_import as ti
+
+    fmt = args.format or {".vcd": "vcd", ".sr": "sr"}.get(Path(args.capture).suffix.lower(), "sigrok-annotations")
+    if not Path(args.capture).is_file():
+        raise ValueError(f"{args.capture}: no such capture file")
+    renames = _pairs(args.port, "--port")
+    lines = _pairs(args.line, "--line")
+    modes = {k: int(v) for k, v in _pairs(args.spi_mode, "--spi-mode").items() if v in "0123" and len(v) == 1}
+    if len(modes) != len(args.spi_mode):
+        raise ValueError("--spi-mode must be PORT=0..3")
+    if fmt == "sigrok-annotations":
+        text = Path(args.capture).read_text(encoding="utf-8", errors="replace")
+        anns = ti.parse_jsontrace(text)
+        instances = ti.groups_of_instances(sorted({a.instance for a in anns}), renames)
+        t0 = 0
+    else:
+        extra = ["-C", args.channels] if args.channels else []
+        if args.downsample < 1:
+            raise ValueError("--downsample must be >= 1")
+        input_format = f"vcd:downsample={args.downsample}" if fmt == "vcd" else "srzip"
+        channels = ti.capture_channels(args.capture, input_format, extra)
+        groups = [ti.renamed(g, renames) for g in ti.channel_groups(channels)]
+        modes = {g.port: modes.get(g.port, 3) for g in groups if g.kind == "spi"} | modes
+        anns = ti.parse_jsontrace(ti.decode_capture(args.capture, input_format, groups, lines, modes, extra))
+        instances = ti.instance_names(groups)
+        t0 = ti.vcd_lead_ns(args.capture) if fmt == "vcd" else 0
+    modes = {g.port: modes.get(g.port, 3) for g in instances.values() if g.kind == "spi"} | modes
+    if args.t0_us is not None:
+        t0 = round(args.t0_us * 1000)
+    events = ti.annotations_to_events(anns, instances, lines, modes, t0)
+    rig = {
+        "import": {
+            "capture": Path(args.capture).name,
+            "format": fmt,
+            "decoders": {k: f"{g.kind} {g.port}" for k, g in instances.items()},
+        }
+    }
+    count = ti.write_trace(args.output, rig, events)
+    kinds = Counter(e["kind"] for e in events)
+    print(
+        f"{args.output}: {count} events ({', '.join(f'{n} {k}' for k, n in sorted(kinds.items()))}) from "
+        f"{len(anns)} sigrok annotations of {', '.join(instances) or 'no decoder'}"
+    )
+    return 0
+
+
 # --- the subcommand ----------------------------------------------------------------------------
 
-VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff, _add_vcd]
+VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff, _add_vcd, _add_import]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
