@@ -62,7 +62,9 @@ def share_shim_env(endpoints: list[dict[str, Any]]) -> None:
 class ServedRig:
     """See the module docstring. ``trace_path`` None: no trace file; ``keep``: whether the
     trace also keeps its events in memory (off by default: `serve` and `exec` run for as long
-    as their user wants, and a trace in memory grows by about 1 KB a transaction)."""
+    as their user wants, and a trace in memory grows by about 1 KB a transaction).
+    ``build_rig(clock)``: another rig than the bench's devices (`trace replay`'s recorded
+    devices, emulators.devices.replay); the bench still gives the paths and the timeout."""
 
     def __init__(
         self,
@@ -72,6 +74,7 @@ class ServedRig:
         trace_path: str | Path | None = None,
         keep: bool = False,
         client: bool = False,
+        build_rig: Callable[[RealClock], Rig] | None = None,
     ) -> None:
         self.bench = bench
         if client:
@@ -81,7 +84,7 @@ class ServedRig:
         self.server: ShimServer | None = None
         self.clock = RealClock()
         try:
-            self.rig = bench.build_rig(self.clock)  # RigError names a bad value
+            self.rig = (build_rig or bench.build_rig)(self.clock)  # RigError names a bad value
         except BaseException:
             self.clock.close()
             raise

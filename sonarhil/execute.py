@@ -83,42 +83,56 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def run_program(served: ServedRig, cmd: list[str], name: str = "exec") -> int:
+    """Run ``cmd`` (placeholders expanded) against ``served`` with the client environment,
+    forwarding SIGINT/SIGTERM/SIGHUP; its exit status (128 + N for signal N, 127 not found,
+    126 not executable). `trace replay` runs its program the same way."""
+    argv = [expand(a, served.placeholders) for a in cmd]
+    try:
+        proc = subprocess.Popen(argv, env=served.client_env())
+    except OSError as exc:
+        # the shell's statuses: 127 command not found, 126 found but not executable
+        found = not isinstance(exc, FileNotFoundError)
+        why = exc.strerror or str(exc)
+        if not found and "/" not in argv[0]:
+            why = "command not found"
+        print(f"sonarhil {name}: {argv[0]}: {why}", file=sys.stderr)
+        return 126 if found else 127
+
+    def forward(sig: int, _frame: object) -> None:
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
+    forwarded: dict[int, Any] = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            forwarded[sig] = signal.signal(sig, forward)
+        status = proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for signum, handler in forwarded.items():
+            signal.signal(signum, handler)
+    return status if status >= 0 else 128 - status
+
+
+def command_of(args: argparse.Namespace, usage: str) -> list[str]:
+    """The program after ``--`` (an error when there is none)."""
     cmd = list(args.cmd)
     if cmd and cmd[0] == "--":
         cmd = cmd[1:]
     if not cmd:
-        raise ValueError("no command given: sonarhil exec [options] -- CMD ARGS...")
+        raise ValueError(f"no command given: {usage}")
+    return cmd
+
+
+def run(args: argparse.Namespace) -> int:
+    cmd = command_of(args, "sonarhil exec [options] -- CMD ARGS...")
     bench = resolve(load_bench(args.bench) if args.bench else {}, seed=args.seed, target_cm=args.target_cm)
     try:
         with ServedRig(bench, {"command": "exec", "argv": cmd}, trace_path=args.trace, client=True) as served:
-            argv = [expand(a, served.placeholders) for a in cmd]
-            try:
-                proc = subprocess.Popen(argv, env=served.client_env())
-            except OSError as exc:
-                # the shell's statuses: 127 command not found, 126 found but not executable
-                found = not isinstance(exc, FileNotFoundError)
-                why = exc.strerror or str(exc)
-                if not found and "/" not in argv[0]:
-                    why = "command not found"
-                print(f"sonarhil exec: {argv[0]}: {why}", file=sys.stderr)
-                return 126 if found else 127
-
-            def forward(sig: int, _frame: object) -> None:
-                if proc.poll() is None:
-                    proc.send_signal(sig)
-
-            forwarded: dict[int, Any] = {}
-            try:
-                for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-                    forwarded[sig] = signal.signal(sig, forward)
-                status = proc.wait()
-            finally:
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
-                for signum, handler in forwarded.items():
-                    signal.signal(signum, handler)
+            status = run_program(served, cmd)
     finally:
         sys.stdout.flush()
-    return status if status >= 0 else 128 - status
+    return status

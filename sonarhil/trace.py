@@ -19,6 +19,7 @@ from protocol.describe import Describer, hex_summary
 from protocol.trace import TraceFormatError
 from protocol.trace_stream import TraceStream
 from sonarhil.options import HelpFormatter
+from sonarhil.replay import add_parser as add_replay
 
 DESCRIPTION = """\
 Tools for recorded traces (the JSON Lines files of sonarhil run, serve --trace, exec --trace,
@@ -40,6 +41,9 @@ examples:
   sonarhil trace vcd run.jsonl run.vcd --i2c-khz 400
   sonarhil trace import capture.sr -o capture.jsonl --line "srf02=9600 8N2"
   sonarhil trace import annotations.json --port uart-1=srf02 -o capture.jsonl
+  sonarhil exec --trace session.jsonl -- python3 my_driver.py {srf02_tty} {i2c_bus}
+  sonarhil trace replay session.jsonl -- python3 my_driver.py {srf02_tty} {i2c_bus}
+  sonarhil trace replay session.jsonl --against-emulator
 """
 
 _UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000}
@@ -334,7 +338,7 @@ def import_(args: argparse.Namespace) -> int:
 
 # --- the subcommand ----------------------------------------------------------------------------
 
-VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff, _add_vcd, _add_import]
+VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_diff, _add_vcd, _add_import, add_replay]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
