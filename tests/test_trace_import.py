@@ -55,7 +55,7 @@ def test_round_trip_through_sigrok_annotations(tmp_path, path, capsys):
     decoders = decoders_for(path)
     classes = {"uart": "rx-data:tx-data", "i2c": "addr-data", "spi": "mosi-transfer:miso-transfer:mosi-data"}
     shown = ",".join(f"{k}={v}" for k, v in classes.items() if any(d.startswith(k + ":") for d in decoders))
-    downsample = 10 if "spi" in shown else 100  # 100 MHz for 1 MHz SPI, 10 MHz for UART and 100 kHz I2C
+    downsample = 10 if "spi" in shown else 250  # 100 MHz for 1 MHz SPI, 4 MHz for UART and 100 kHz I2C
     argv = [SIGROK, "-I", f"vcd:downsample={downsample}", "-i", str(vcd), *decoders, "-A", shown]
     out = subprocess.run([*argv, "--protocol-decoder-jsontrace"], capture_output=True, text=True, check=True)
     annotations.write_text(out.stdout)
@@ -103,7 +103,8 @@ def test_check_judges_an_imported_capture_at_the_65ms_boundary(tmp_path, capsys,
     early = tmp_path / "early.jsonl"
     early.write_text("\n".join([lines[0], *map(dumps, events)]) + "\n")
     imported = tmp_path / "capture.jsonl"
-    assert cli.main(["trace", "import", str(to_vcd(early, tmp_path)), "-o", str(imported)]) == 0
+    vcd = to_vcd(early, tmp_path)
+    assert cli.main(["trace", "import", str(vcd), "-o", str(imported), "--downsample", "100"]) == 0  # 100 ns samples
     capsys.readouterr()
     assert cli.main(["check", str(imported), "--rule", "srf02-serial-wait", "--json"]) == (1 if findings else 0)
     assert len(capsys.readouterr().out.splitlines()) == findings

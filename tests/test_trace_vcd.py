@@ -69,14 +69,16 @@ def test_golden_trace_vcd_decodes_to_the_trace(tmp_path, path):
     for port in sorted({e["port"] for e in by_kind.get("serial", [])}):
         stop = 2 if "srf02" in port else 1
         h2d, d2h = signal_name(port, "h2d"), signal_name(port, "d2h")
-        anns = sigrok(vcd, 10, f"uart:rx={h2d}:tx={d2h}:baudrate=9600:stop_bits={stop}.0", shown="uart=rx-data:tx-data")
+        anns = sigrok(
+            vcd, 100, f"uart:rx={h2d}:tx={d2h}:baudrate=9600:stop_bits={stop}.0", shown="uart=rx-data:tx-data"
+        )
         for row, direction in (("RX", "host>dev"), ("TX", "dev>host")):
             want = "".join(e["data"] for e in by_kind["serial"] if e["port"] == port and e["dir"] == direction)
             got = "".join(a["name"] for a in anns if a["tid"] == row).lower()
             assert got == want, (port, direction)
             checked += len(want) // 2
     if "i2c" in by_kind:
-        anns = sigrok(vcd, 100, "i2c:scl=i2c_scl:sda=i2c_sda", shown="i2c=addr-data")
+        anns = sigrok(vcd, 250, "i2c:scl=i2c_scl:sda=i2c_sda", shown="i2c=addr-data")
         got = [a["name"] for a in anns if a["name"] not in ("Read", "Write")]
         assert got == expected_i2c(by_kind["i2c"])
         checked += len(got)
