@@ -115,8 +115,7 @@ def diff_items(a: dict[str, list[Item]], b: dict[str, list[Item]], tolerance_ns:
         la, lb = a.get(port, []), b.get(port, [])
         summary = result.ports[port] = PortSummary(len(la), len(lb))
         result.items[port] = (la, lb)
-        matcher = difflib.SequenceMatcher(None, [i.key for i in la], [i.key for i in lb], autojunk=False)
-        for op, i1, i2, j1, j2 in matcher.get_opcodes():
+        for op, i1, i2, j1, j2 in _opcodes([i.key for i in la], [i.key for i in lb]):
             if op == "equal":
                 for ia, ib in zip(la[i1:i2], lb[j1:j2]):
                     dt = abs(ia.t_ns - ib.t_ns)
@@ -138,6 +137,23 @@ def diff_items(a: dict[str, list[Item]], b: dict[str, list[Item]], tolerance_ns:
                 summary.extra += 1
                 result.divergences.append(Divergence(port, "extra", None, ib))
     return result
+
+
+def _opcodes(a: list[str], b: list[str]) -> list[tuple[str, int, int, int, int]]:
+    """difflib's opcodes, with the common head and tail taken off first: two recordings of
+    one session mostly agree, and difflib is quadratic in what it is given."""
+    n = min(len(a), len(b))
+    head = next((i for i in range(n) if a[i] != b[i]), n)
+    tail = 0
+    while tail < n - head and a[len(a) - 1 - tail] == b[len(b) - 1 - tail]:
+        tail += 1
+    out: list[tuple[str, int, int, int, int]] = [("equal", 0, head, 0, head)] if head else []
+    mid = difflib.SequenceMatcher(None, a[head : len(a) - tail], b[head : len(b) - tail], autojunk=False)
+    for op, i1, i2, j1, j2 in mid.get_opcodes():
+        out.append((op, i1 + head, i2 + head, j1 + head, j2 + head))
+    if tail:
+        out.append(("equal", len(a) - tail, len(a), len(b) - tail, len(b)))
+    return out
 
 
 def _line(side: str, item: Item) -> str:

@@ -80,6 +80,7 @@ class _Drawer:
         self.host_line: dict[str, str] = {}
         self.dev_line: dict[str, str] = {}
         self.floor = 0  # edges before this time are written already
+        self.level: dict[str, int] = {}  # each signal's level after its last edge drawn
 
     def _start(self, group: str, ev: dict[str, Any], gap_ns: int) -> int:
         t = ev["t_ns"]
@@ -92,9 +93,20 @@ class _Drawer:
 
     def _signal(self, name: str, idle: int) -> str:
         self.layout.init.setdefault(name, idle)
+        self.level.setdefault(name, self.layout.init[name])
         return name
 
     def draw(self, ev: dict[str, Any]) -> list[Edge]:
+        """The edges of one event that change a level (each signal's edges come in time order:
+        within an event by construction, across events by the shift rule)."""
+        out = []
+        for edge in self._draw(ev):
+            if self.level.get(edge[1]) != edge[2]:
+                self.level[edge[1]] = edge[2]
+                out.append(edge)
+        return out
+
+    def _draw(self, ev: dict[str, Any]) -> list[Edge]:
         kind = ev["kind"]
         if kind == "serial":
             return self._serial(ev)
@@ -232,22 +244,35 @@ class _Drawer:
 
 
 def _edges(events: Iterable[dict[str, Any]], drawer: _Drawer) -> Iterator[Edge]:
-    """Every edge in time order: an edge is yielded once no later event can draw before it."""
-    pending: list[tuple[int, int, str, int]] = []
+    """Every edge in time order: an edge is yielded once no later event can draw before it.
+
+    Each event's edges are one run, sorted by time; the runs wait in a heap keyed by their
+    next edge, and a run is drained for as long as it stays ahead of the others (events
+    rarely overlap: about one heap operation an event, not one an edge)."""
+    runs: list[tuple[int, int, list[Edge], int]] = []  # (next edge time, seq, edges, index)
     seq = 0
+
+    def drain(horizon: int | None) -> Iterator[Edge]:
+        while runs and (horizon is None or runs[0][0] < horizon):
+            _t, s, run, i = heapq.heappop(runs)
+            limit = runs[0][0] if runs else None
+            n = len(run)
+            while i < n and (limit is None or run[i][0] <= limit) and (horizon is None or run[i][0] < horizon):
+                drawer.floor = run[i][0]
+                yield run[i]
+                i += 1
+            if i < n:
+                heapq.heappush(runs, (run[i][0], s, run, i))
+
     for ev in events:
         drawer.layout.events += 1
-        horizon = max(ev["t_ns"], drawer.floor)
-        while pending and pending[0][0] < horizon:
-            t, _s, sig, lv = heapq.heappop(pending)
-            drawer.floor = t
-            yield t, sig, lv
-        for t, sig, lv in drawer.draw(ev):
-            heapq.heappush(pending, (t, seq, sig, lv))
+        yield from drain(max(ev["t_ns"], drawer.floor))
+        edges = drawer.draw(ev)
+        if edges:
+            edges.sort(key=lambda e: e[0])  # stable: edges at one instant keep their drawing order
+            heapq.heappush(runs, (edges[0][0], seq, edges, 0))
             seq += 1
-    while pending:
-        t, _s, sig, lv = heapq.heappop(pending)
-        yield t, sig, lv
+    yield from drain(None)
 
 
 def layout(path: str | Path, options: Options) -> Layout:
@@ -273,18 +298,16 @@ def export(path: str | Path, out: IO[str], options: Options | None = None) -> La
         + "".join(f"; {note}" for note in plan.notes)
         + ("; ..." if plan.shifted > len(plan.notes) else "")
     )
-    writer = VCDWriter(out, timescale="1 ns", date="", comment=comment, version="sonarhil")
+    # check_values off: every value is a 0/1 int drawn here; the checks cost a third of the export
+    writer = VCDWriter(out, timescale="1 ns", date="", comment=comment, version="sonarhil", check_values=False)
     variables = {
         name: writer.register_var("sonarhil", name, "wire", size=1, init=level)
         for name, level in sorted(plan.init.items())
     }
-    last: dict[str, int] = dict(plan.init)
     end = 0
     with TraceStream(path) as stream:
-        for t, sig, level in _edges(stream, _Drawer(options, Layout())):
+        for t, sig, level in _edges(stream, _Drawer(options, Layout(init=dict(plan.init)))):
             end = t + LEAD_NS
-            if last[sig] != level:
-                writer.change(variables[sig], end, level)
-                last[sig] = level
+            writer.change(variables[sig], end, level)
     writer.close(end + LEAD_NS)  # a last timestamp after the last edge: a reader sees the line settle
     return plan

@@ -84,9 +84,19 @@ def test_serial_replies_keep_their_recorded_delay():
     model = ReplaySerial("srf02", rec.serial["srf02"], ReplayState())
     assert model.receive(1_000, b"\x00") == []
     # the version reply starts as long after the command's stop-bit sample as it did recorded
-    assert model.receive(2_000_000, b"\x5d") == []
-    (emit,) = model.poll(2_000_000 + 2)
+    (emit,) = model.receive(2_000_000, b"\x5d")
     assert emit.data == b"\x06" and emit.t_ns == 2_000_002
+    # a reply due later than a frame time (the send-back after a 0x54 ranging) waits for poll
+    steps = [s for s in rec.serial["srf02"]]
+    while model.pos < len(steps) - 2:  # up to the send-back command's two bytes
+        step = steps[model.pos]
+        assert step.host is not None
+        model.receive(10_000_000 + model.pos, bytes([step.host]))
+    assert model.receive(20_000_000, bytes([steps[model.pos].host])) == []
+    assert steps[-1].host is None and steps[-1].delay_ns > 60_000_000
+    deadline = model.next_deadline()
+    assert deadline == 20_000_000 + steps[-1].delay_ns
+    assert model.poll(deadline - 1) == [] and model.poll(deadline)[0].data == steps[-1].reply
 
 
 def test_i2c_replays_whole_transactions_and_a_recorded_nak():

@@ -38,6 +38,7 @@ from protocol.uart import LineConfig
 
 DEFAULT_LINES = {"srf02": "9600 8N2", "tic": "9600 8N1"}
 ADNS_SPI_MODE = 3
+PROMPT_NS = 1_000_000  # replies due within this of a request go on the line at once (see ReplaySerial._prompt)
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,14 @@ class ReplaySerial:
             self.pending.append(Emit(t_ns + step.delay_ns, step.reply))
             self.pos += 1
 
+    def _prompt(self, t_ns: int) -> list[Emit]:
+        """Replies due within a frame time of ``t_ns`` go to the line now, with their future
+        start (as a device model returns them): the line starts them on time without waiting
+        for a clock callback. Later ones (a send-back after ranging) wait in ``poll``."""
+        soon = [e for e in self.pending if e.t_ns - t_ns <= PROMPT_NS]
+        self.pending = [e for e in self.pending if e.t_ns - t_ns > PROMPT_NS]
+        return soon
+
     def receive(self, t_ns: int, data: bytes) -> list[Emit]:
         for b in data:
             if self.failed:
@@ -184,7 +193,7 @@ class ReplaySerial:
             self.matched += 1
             self._progress()
             self._schedule(t_ns)
-        return self.poll(t_ns)
+        return self._prompt(t_ns)
 
     def poll(self, t_ns: int) -> list[Emit]:
         due = [e for e in self.pending if e.t_ns <= t_ns]
