@@ -169,7 +169,11 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     lines: list[str] = []
     if first is None:
         total = sum(s.equal for s in result.ports.values())
-        lines.append(f"equal: {total} items on {len(result.ports)} ports within {tolerance_ns / 1000:g} us")
+        within = "in content" if tolerance_ns >= 1 << 62 else f"within {tolerance_ns / 1000:g} us"
+        worst = max((s.max_dt_ns for s in result.ports.values()), default=0)
+        lines.append(
+            f"equal: {total} items on {len(result.ports)} ports {within} (largest time difference {worst / 1000:g} us)"
+        )
         return lines
     anchor = first.a or first.b
     assert anchor is not None

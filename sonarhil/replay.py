@@ -20,6 +20,8 @@ from protocol.trace import TraceFormatError
 from sonarhil.execute import command_of, run_program
 from sonarhil.options import HelpFormatter, add_rig_options
 
+UNTIMED_NS = 1 << 62  # a tolerance no trace reaches: content only
+
 DESCRIPTION = """\
 Serve the devices of a recorded trace from its device side only (no models) and run one program
 against them, as sonarhil exec does (the same {srf02_tty}, {tic_tty}, {i2c_bus}, {i2c_dev},
@@ -56,9 +58,10 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--tolerance-us",
         type=int,
-        default=1000,
+        default=None,
         metavar="N",
-        help="--against-emulator: reply times may differ by N us (default 1000)",
+        help="--against-emulator: also compare reply times, within N us (default: content only; a "
+        "real-time recording's replies carry the host's scheduling latency, milliseconds under load)",
     )
 
 
@@ -95,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
 
         if args.cmd:
             raise ValueError("--against-emulator runs no program: leave out -- CMD")
-        return against_emulator(args.recording, bench, trace_path=args.trace, tolerance_ns=args.tolerance_us * 1000)
+        tolerance_ns = UNTIMED_NS if args.tolerance_us is None else args.tolerance_us * 1000
+        return against_emulator(args.recording, bench, trace_path=args.trace, tolerance_ns=tolerance_ns)
     cmd = command_of(args, "sonarhil trace replay [options] TRACE -- CMD ARGS...")
     recording = load_recording(args.recording)
     state = ReplayState()

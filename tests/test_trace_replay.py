@@ -71,6 +71,11 @@ def test_against_emulator_same_and_a_changed_reply(recorded, tmp_path):
     proc = sonarhil("trace", "replay", "--against-emulator", str(path))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.startswith("equal:")
+    # the models' own answers, recorded in virtual time, replay against them to the nanosecond
+    virtual = tmp_path / "virtual.jsonl"
+    assert sonarhil("trace", "replay", "--against-emulator", "--trace", str(virtual), str(path)).returncode == 0
+    proc = sonarhil("trace", "replay", "--against-emulator", "--tolerance-us", "0", str(virtual))
+    assert proc.returncode == 0 and "within 0 us" in proc.stdout, proc.stdout
     changed = tmp_path / "changed.jsonl"
     changed.write_text(path.read_text().replace('"dir":"dev>host","data":"0064"', '"dir":"dev>host","data":"0065"'))
     proc = sonarhil("trace", "replay", str(changed), "--against-emulator")
