@@ -163,10 +163,13 @@ class _Drawer:
         scl = self._signal(signal_name(port, "scl"), 1)
         sda = self._signal(signal_name(port, "sda"), 1)
         period = round(1e6 / self.o.i2c_khz)
-        half, quarter = period // 2, period // 4
-        c = self._start(port, ev, period)
-        out: list[Edge] = [(c, sda, 0), (c + half, scl, 0)]  # START: SDA falls while SCL is high
-        c += half
+        half, quarter, eighth = period // 2, period // 4, period // 8
+        # A transaction takes 9 periods a byte plus 2 (start, repeated start, stop, bus free), the
+        # emulated bus's own wire time (emulators.buses.i2c.transaction_ns): back-to-back recorded
+        # transactions fit without a shift.
+        c = self._start(port, ev, eighth)
+        out: list[Edge] = [(c, sda, 0), (c + quarter, scl, 0)]  # START: SDA falls while SCL is high
+        c += quarter
 
         def bit(level: int) -> None:
             nonlocal c
@@ -197,8 +200,8 @@ class _Drawer:
             for i, value in enumerate(data):
                 byte(value, not read or i < len(data) - 1)  # the master NAKs a read's last byte
         # STOP: SDA low while SCL low, SCL rises, SDA rises
-        out.extend([(c + quarter, sda, 0), (c + half, scl, 1), (c + 3 * quarter, sda, 1)])
-        self.free[port] = c + 3 * quarter
+        out.extend([(c + quarter, sda, 0), (c + half, scl, 1), (c + half + eighth, sda, 1)])
+        self.free[port] = c + half + eighth
         return out
 
     # --- SPI ----------------------------------------------------------------------------

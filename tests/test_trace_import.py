@@ -65,9 +65,9 @@ def test_round_trip_through_sigrok_annotations(tmp_path, path, capsys):
     # the annotations' times include the VCD's 10 us lead-in
     assert cli.main(["trace", "import", str(annotations), "-o", str(imported), "--t0-us", "10", *opts]) == 0
     assert "events" in capsys.readouterr().out
-    # the same bytes, addresses, ACK/NAKs and transfers; times within the shifts the VCD notes
-    # (transactions that take longer at 100 kHz than the emulated bus took: at most 50 us here)
-    assert bus_equal(path, imported, 100_000)
+    # the same bytes, addresses, ACK/NAKs and transfers at the same times, within a microsecond
+    # (sigrok's sample: 250 ns; no golden transaction needs a shift to be drawn)
+    assert bus_equal(path, imported, 1_000)
     assert read_trace(imported).header["rig"]["import"]["format"] == "sigrok-annotations"
 
 
@@ -85,7 +85,7 @@ def test_a_sigrok_session_file_imports_too(tmp_path):
     subprocess.run([SIGROK, "-I", "vcd:downsample=10", "-i", str(vcd), "-o", str(sr), "-O", "srzip"], check=True)
     imported = tmp_path / "i.jsonl"
     assert cli.main(["trace", "import", str(sr), "-o", str(imported), "--port", "spi0_0=spi0.0", "--t0-us", "10"]) == 0
-    assert bus_equal(path, imported, 20_000)
+    assert bus_equal(path, imported, 1_000)
     spi = [e for e in read_trace(imported).events if e["kind"] == "spi"]
     assert {e["mode"] for e in spi} == {3} and {e["speed_hz"] for e in spi} == {1_000_000}
 

@@ -98,6 +98,14 @@ def test_golden_trace_vcd_decodes_to_the_trace(tmp_path, path):
     assert checked > 10
 
 
+@pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.stem)
+def test_golden_traces_need_no_shift(path, tmp_path):
+    """At 100 kHz an I2C transaction takes the emulated bus's own wire time (9 periods a byte + 2),
+    SPI transfers fit their recorded byte time: every golden event is drawn at its recorded time."""
+    with open(tmp_path / "g.vcd", "w") as f:
+        assert export(path, f).shifted == 0
+
+
 def test_serial_bytes_are_drawn_at_their_recorded_times(tmp_path):
     """No shift on a serial line: the first start bit of each event falls at t_ns + the lead-in."""
     path = TRACES / "srf02-serial.jsonl"
