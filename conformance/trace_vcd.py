@@ -7,7 +7,7 @@ Signals are ``<port>_<signal>`` with every non-alphanumeric character replaced b
   stop bits); a ``line`` event with ``why: break`` holds ``P_h2d`` low for its ``duration_ns``.
   host>dev uses the event's ``line`` (else the last ``line`` event's host settings), dev>host
   the last ``line`` event's ``device`` settings; with none recorded, the device's own (SRF02
-  9600 8N2, Tic 9600 8N1: SRF02-SERIAL-1, TIC-SERIAL-1).
+  9600 8N2, Tic 9600 8N1: SRF02-SER-1, TIC-LINK-1).
 - I2C port P: ``P_scl``, ``P_sda`` at ``--i2c-khz``: START, 7-bit address and R/W, ACK/NAK
   from the receiver (a read's last byte NAKed by the master), repeated START between messages,
   STOP; a message with ``nak`` is its address NAKed, then STOP.

@@ -9,8 +9,8 @@ runs in constant memory. Which device an event is for comes from the port name (
 other: the Tic, default 14); an SPI port is the ADNS-3080 (the only SPI device here).
 
 Pure: the codecs of protocol/ only. The facts decoded are those of docs/devices/*.md
-(SRF02-CMD-*, TIC-*, CMPS03-I2C-1, ADNS-*); an undecodable payload is shown as hex with
-the reason, never guessed.
+(SRF02-CMD-1..6, TIC-CMD-1, TIC-VAR-1, CMPS03-I2C-1, CMPS03-REG-3, ADNS-REG-1, ADNS-MOT-5);
+an undecodable payload is shown as hex with the reason, never guessed.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ _ADNS_NAMES = {
 
 
 def srf02_command(cmd: int) -> str:
-    """An SRF02 command byte in words (SRF02-CMD-*)."""
+    """An SRF02 command byte in words (SRF02-CMD-1..6)."""
     ranging = srf02.RANGING.get(cmd)
     if ranging is not None:
         return f"{'real' if ranging.real else 'fake'} range {ranging.unit}" + (" (send back)" if ranging.auto else "")
@@ -265,7 +265,7 @@ class _SerialState:
 
 class _SpiState:
     """ADNS-3080 on one SPI port: an address byte, then its data byte (separate transfers or
-    one); a read of Motion_Burst returns seven bytes (ADNS-BURST)."""
+    one); a read of Motion_Burst returns seven bytes (ADNS-MOT-5)."""
 
     def __init__(self) -> None:
         self.pending: int | None = None  # an address byte sent alone, waiting for its data

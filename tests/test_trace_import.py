@@ -1,6 +1,6 @@
 """`sonarhil trace import`: trace -> VCD -> sigrok-cli annotations -> import gives back the
 trace's bus content (every golden trace; the .sr route too), and `sonarhil check` judges an
-imported capture with the same rules (SRF02-TIMING: the 65 ms boundary survives the trip)."""
+imported capture with the same rules (SRF02-TIMING-1: the 65 ms boundary survives the trip)."""
 
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ def test_a_sigrok_session_file_imports_too(tmp_path):
 
 @pytest.mark.parametrize(("after_ms", "findings"), [(64.9, 1), (65.01, 0)])
 def test_check_judges_an_imported_capture_at_the_65ms_boundary(tmp_path, capsys, after_ms, findings):
-    """A capture whose host asks for the range too early (SRF02-TIMING: 65 ms) is found."""
+    """A capture whose host asks for the range too early (SRF02-TIMING-1: 65 ms) is found."""
     lines = (TRACES / "srf02-serial.jsonl").read_text().splitlines()
     events = [json.loads(x) for x in lines[1:]]
     start = next(e["t_ns"] for e in events if e.get("data") == "0051")

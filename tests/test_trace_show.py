@@ -61,7 +61,7 @@ def test_cmps03_bearing_word_and_byte():
     text = d.describe(i2c(0x60, "02", "04d2"))  # 1234 tenths
     assert text == "CMPS03 0x60: read reg 2..3: bearing word 2..3 -> 1234 (123.4 deg)"
     assert "bearing byte 128 (180.0 deg)" in d.describe(i2c(0x60, "01", "80"))
-    assert "out of range" in d.describe(i2c(0x60, "02", "0e10"))  # 3600 is not a bearing (CMPS03-I2C-1)
+    assert "out of range" in d.describe(i2c(0x60, "02", "0e10"))  # 3600 is not a bearing (CMPS03-REG-3: 0..3599)
 
 
 def test_srf02_i2c_registers_and_busy():

@@ -1,5 +1,5 @@
 """`sonarhil trace vcd`: every golden trace exported to VCD and decoded by Debian's sigrok-cli
-(uart 2 stop bits for the SRF02 (SRF02-SERIAL-1), 1 for the Tic, i2c, spi mode 3 for the
+(uart 2 stop bits for the SRF02 (SRF02-SER-1; TIC-LINK-1), 1 for the Tic, i2c, spi mode 3 for the
 ADNS-3080): the decoded bytes, addresses and ACK/NAKs must equal the trace's. The expectations
 are built here from the trace events, independently of the VCD writer and of trace import."""
 
