@@ -401,7 +401,7 @@ def replay_rig(clock: Clock, recording: Recording, state: ReplayState, spi_port:
         rig.devices[getattr(dev, "name", "recorded")] = dev
     spi = recording.spi.get(spi_port) or next(iter(recording.spi.values()), None)
     if spi is not None:
-        rig.spi_devices["replay"] = ReplaySPI(spi_port, spi, state)
+        rig.spi_devices["adns3080"] = ReplaySPI(spi_port, spi, state)  # the only SPI device; the name ports look up
     rig.description = {
         "replay": {
             "serial": sorted(recording.serial),
