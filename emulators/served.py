@@ -84,7 +84,9 @@ def build_world_rig(bench: Bench, clock: Any, world: World | None) -> Rig:
 class ServedRig:
     """See the module docstring. ``trace_path`` None: no trace file; ``keep``: whether the
     trace also keeps its events in memory (off by default: `serve` and `exec` run for as long
-    as their user wants, and a trace in memory grows by about 1 KB a transaction)."""
+    as their user wants, and a trace in memory grows by about 1 KB a transaction).
+    ``build_rig(clock)``: another rig than the bench's devices (`trace replay`'s recorded
+    devices, emulators.devices.replay); the bench still gives the paths and the timeout."""
 
     def __init__(
         self,
@@ -96,6 +98,7 @@ class ServedRig:
         client: bool = False,
         scenario: Scenario | None = None,
         dwell_ns: int = DEFAULT_DWELL_NS,
+        build_rig: Callable[[RealClock], Rig] | None = None,
     ) -> None:
         self.bench = bench
         self.world = World.from_scenario(scenario, bench.seed) if scenario is not None else None
@@ -107,7 +110,8 @@ class ServedRig:
         self.server: ShimServer | None = None
         self.clock = RealClock()
         try:
-            self.rig = build_world_rig(bench, self.clock, self.world)  # RigError names a bad value
+            # RigError names a bad value
+            self.rig = build_rig(self.clock) if build_rig is not None else build_world_rig(bench, self.clock, self.world)
         except BaseException:
             self.clock.close()
             raise

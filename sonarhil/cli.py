@@ -21,6 +21,7 @@ SUBCOMMANDS = {
     "check": "check",
     "conform": "conform",
     "golden": "golden",
+    "trace": "trace",
     "selftest": "selftest_cmd",
 }
 

@@ -122,12 +122,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def command_of(args: argparse.Namespace, usage: str) -> list[str]:
+    """The program after ``--`` (an error when there is none)."""
     cmd = list(args.cmd)
     if cmd and cmd[0] == "--":
         cmd = cmd[1:]
     if not cmd:
-        raise ValueError("no command given: sonarhil exec [options] -- CMD ARGS...")
+        raise ValueError(f"no command given: {usage}")
+    return cmd
+
+
+def run(args: argparse.Namespace) -> int:
+    cmd = command_of(args, "sonarhil exec [options] -- CMD ARGS...")
     bench, scenario = bench_and_world(args)
     try:
         with ServedRig(
