@@ -110,8 +110,10 @@ class ServedRig:
         self.server: ShimServer | None = None
         self.clock = RealClock()
         try:
-            # RigError names a bad value
-            self.rig = build_rig(self.clock) if build_rig is not None else build_world_rig(bench, self.clock, self.world)
+            if build_rig is not None:
+                self.rig = build_rig(self.clock)  # RigError names a bad value
+            else:
+                self.rig = build_world_rig(bench, self.clock, self.world)
         except BaseException:
             self.clock.close()
             raise
