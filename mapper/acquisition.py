@@ -93,6 +93,9 @@ class MoveData:
     kind: str = "move"  # "move" (stop to stop) or "turn" (in place)
     label: str = ""  # a turn's purpose, e.g. the calibration point "N"
     end_bearing_deg: float | None = None  # a turn: the bearing read once it has settled
+    squals: list[int] = field(
+        default_factory=list
+    )  # SQUAL of each poll (the corrected localization distrusts low ones)
 
 
 class Acquisition:
@@ -204,6 +207,7 @@ class Acquisition:
             data.overflows += int(bool(ovf))
             data.min_squal = min(data.min_squal, int(squal))
             data.low_squal_polls += int(squal) < LOW_SQUAL
+            data.squals.append(int(squal))
             if now >= next_compass:
                 data.compass.append((now, float(self.compass.bearing_deg())))
                 next_compass += cfg.compass_poll_ns

@@ -348,6 +348,11 @@ def evaluate_mission(
             "sim_per_wall": round(sim_s / wall_s, 2) if wall_s > 0 else None,
         },
     }
+    from mapper.quality import mission_quality  # it builds on this module's geometry
+
+    mission_quality(
+        report, canvas, walls_map, true_map, truth.sonar_offset_cm, max_range_cm, (builder, est), (ideal, true_map)
+    )
     arrays = dict(builder.arrays())
     arrays.update(
         {

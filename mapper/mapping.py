@@ -469,7 +469,7 @@ class OccupancyGrid:
         return {"occupied": self.occupied(), "free": self.free(), "logodds": self.logodds.copy()}
 
 
-METHODS = ("grid", "paper")
+METHODS = ("grid", "paper", "arcs")
 
 
 def make_builder(method: str = "grid", canvas: Canvas | None = None, **options) -> MapBuilder:
@@ -477,6 +477,10 @@ def make_builder(method: str = "grid", canvas: Canvas | None = None, **options) 
     canvas = canvas or Canvas()
     if method == "grid":
         return OccupancyGrid(canvas, GridConfig(**options))
+    if method == "arcs":
+        from mapper.arcs import ArcMap, ArcsConfig  # it builds on this module
+
+        return ArcMap(canvas, ArcsConfig(**options))
     if method == "paper":
         keep = options.pop("keep_plots", True)
         return PaperMap(canvas, PaperConfig(**options), keep_plots=keep)
