@@ -137,9 +137,12 @@ class DeadReckoning:
         polls: Sequence[tuple[int, int, int]],
         compass: Sequence[tuple[int, float]],
         stop_bearing_deg: float,
+        squals: Sequence[int] | None = None,
     ) -> Pose:
         """Integrate one move: ``polls`` (t_ns, dx, dy) counts read during it, ``compass``
-        (t_ns, bearing) samples read during it, then the bearing read at the new stop."""
+        (t_ns, bearing) samples read during it, then the bearing read at the new stop.
+        ``squals`` (each poll's SQUAL) is not used: the paper's dead reckoning trusts every
+        count (mapper/localization_corrected.py distrusts low ones)."""
         if self.heading is None:
             raise LocalizationError("start(bearing) must come before move()")
         theta_start = self.heading.theta_deg

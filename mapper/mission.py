@@ -30,6 +30,7 @@ from mapper.drivers.cmps03 import CMPS03Driver
 from mapper.drivers.srf02 import SRF02SerialDriver
 from mapper.drivers.tic import StepperAxis, TicSerialDriver
 from mapper.localization import DeadReckoning, MouseMount
+from mapper.localization_corrected import make_localizer
 from mapper.mapping import Canvas, MapBuilder, Pose, make_builder
 from protocol.cmps03 import CALIBRATION_POINT_DEG
 
@@ -87,6 +88,7 @@ class MissionConfig:
     canvas: Canvas = field(default_factory=Canvas)
     max_stops: int | None = None  # None: every stop of the tour
     calibrate: bool = True
+    localization: str = "corrected"  # or "paper": the open-loop dead reckoning (mapper/localization_corrected.py)
 
     def __post_init__(self) -> None:
         _check_max_stops(self.max_stops)
@@ -103,6 +105,7 @@ class MissionConfig:
         max_stops: int | None = None,
         calibrate: bool = True,
         acquisition: dict[str, Any] | None = None,
+        localization: str = "corrected",
     ) -> MissionConfig:
         """From the robot's mounts: ``sonar`` (x cm, y cm, beam direction at shaft 0 in
         degrees from forward) and ``mouse`` (x cm, y cm, yaw deg of its +x axis), robot frame.
@@ -118,7 +121,7 @@ class MissionConfig:
             }
         )
         mount = MouseMount(x_cm=mouse[0], y_cm=mouse[1], yaw_deg=mouse[2], cpi=acq.cpi)
-        return cls(acq, mount, method, Canvas(canvas_cm, cell_cm), max_stops, calibrate)
+        return cls(acq, mount, method, Canvas(canvas_cm, cell_cm), max_stops, calibrate, localization)
 
 
 def _check_max_stops(max_stops: int | None) -> None:
@@ -165,7 +168,7 @@ def run_mission(
     compass = CMPS03Driver(ports.smbus, clock)
     mouse = ADNS3080Driver(ports.spi, clock)
     acq = Acquisition(ranger, axis, compass, mouse, clock, cfg)
-    dr = DeadReckoning(config.mouse)
+    dr = make_localizer(config.localization, config.mouse)
     builder = make_builder(config.method, config.canvas)
     n = operator.stops if config.max_stops is None else min(config.max_stops, operator.stops)
     stops: list[StopData] = []
@@ -183,7 +186,7 @@ def run_mission(
             pose = dr.start(stop.bearing_deg)
         else:
             m = moves[-1]
-            pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg)
+            pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg, squals=m.squals)
         builder.integrate(stop.sweep, pose)
         observer.swept(i, stop.t_ns, (pose.x_cm, pose.y_cm, pose.theta_deg), stop.raw_cm, stop.bearing_deg)
         stops.append(stop)

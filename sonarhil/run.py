@@ -1,7 +1,7 @@
 """`sonarhil run`: the main job. A scenario's robot tour through the emulated devices, mapped.
 
     sonarhil run [SCENARIO] [--scenario NAME|PATH] [--out DIR] [--seed N]
-                 [--method grid|paper] [--cell-cm CM] [--stops N] [--no-calibrate]
+                 [--method grid|paper|arcs] [--localization corrected|paper] [--cell-cm CM] [--stops N] [--no-calibrate]
                  [--realtime] [--no-progress]
 
 Builds the world from the scenario (default: the embedded ``arena``), the rig of emulated
@@ -31,6 +31,7 @@ from emulators.clock import NS_PER_S
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import load_scenario
 from mapper.evaluation import MissionTruth, evaluate_mission, write_outputs
+from mapper.localization_corrected import LOCALIZATIONS
 from mapper.mapping import METHODS
 from mapper.mission import SRF02_MAX_CM, MissionConfig, run_mission
 from sonarhil import options
@@ -139,7 +140,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--method",
         choices=METHODS,
         default="grid",
-        help="map method: grid, a log-odds occupancy grid; paper, the paper's algorithm exactly (default: grid)",
+        help="map method: grid, a log-odds occupancy grid; paper, the paper's algorithm exactly; arcs, wall and "
+        "corner hypotheses from arcs across stops (default: grid)",
+    )
+    parser.add_argument(
+        "--localization",
+        choices=LOCALIZATIONS,
+        default="corrected",
+        help="corrected: dead reckoning that distrusts low-SQUAL mouse polls and a compass the mouse's turn "
+        "disagrees with; paper: the paper's open-loop dead reckoning (default: corrected)",
     )
     parser.add_argument(
         "--cell-cm",
@@ -178,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
         cell_cm=args.cell_cm,
         max_stops=args.stops,
         calibrate=not args.no_calibrate,
+        localization=args.localization,
     )
     outdir = _prepare_out(args.out)
     wall0 = time.perf_counter()
@@ -193,7 +203,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if progress:
                 progress.bar.stop()
-    meta = {"scenario": scenario.name, "method": args.method, "seed": session.seed, "realtime": args.realtime}
+    meta = {"scenario": scenario.name, "method": args.method, "localization": args.localization, "seed": session.seed}
+    meta["realtime"] = args.realtime
     evaluation = evaluate_mission(
         result,
         MissionTruth(**session.truth()),
@@ -206,7 +217,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{r['scenario']}: {r['stops']} stops, method {r['method']}, "
         f"walls precision {r['walls']['precision']:.2f} recall {r['walls']['recall']:.2f}, "
-        f"free IoU {r['free']['iou']:.2f}, pose error mean {r['pose']['mean_err_cm']:.1f} cm "
+        f"free IoU {r['free']['iou']:.2f}, quality score {r['quality']['score']:.2f}, "
+        f"pose error mean {r['pose']['mean_err_cm']:.1f} cm "
         f"max {r['pose']['max_err_cm']:.1f} cm; compass "
         f"{'calibrated' if r['compass']['calibrated'] else 'not calibrated'}; simulated {r['time']['sim_s']:.1f} s "
         f"in {r['time']['wall_s']:.1f} s wall"

@@ -45,7 +45,7 @@ def run_scenario(
     evaluation = evaluate_mission(
         result,
         MissionTruth(**s.truth()),
-        meta={"scenario": scenario.name, "method": method, "realtime": realtime},
+        meta={"scenario": scenario.name, "method": method, "localization": config.localization, "realtime": realtime},
         wall_s=time.perf_counter() - t0,
         max_range_cm=SRF02_MAX_CM,
     )

@@ -1,0 +1,164 @@
+"""Drift correction from what the robot measures (``--localization corrected``).
+
+The paper's dead reckoning (mapper/localization.py, ``--localization paper``) trusts every
+mouse count and every compass bearing. Measured on the arena, all its drift comes from two
+places, and the robot's own sensors say when each happens:
+
+- *The mouse cannot see the floor.* The ADNS-3080 reports SQUAL with every motion burst;
+  under ``LOW_SQUAL`` it may not be tracking (docs/devices/adns3080.md), and on a glossy
+  patch it reports no motion at all while the robot drives on. Here a poll whose SQUAL is
+  low is distrusted: its counts are replaced by the mean counts per poll of the good polls
+  next to the run of bad ones (``fill_polls`` polls on each side), i.e. the drive's own
+  speed carried through the gap. The robot's drive moves at a steady speed along each leg
+  (turn in place, straight, turn in place), so the neighbours are the best estimate there is.
+- *The compass is turned by a magnetic zone.* The mouse is mounted off the robot's centre
+  (``MouseMount.x_cm``), and a differential drive never moves its centre sideways, so the
+  sensor's sideways counts in the robot frame are the turn: ``d_theta = d_y / m_x`` (radians,
+  per poll; the forward offset ``m_x`` is the lever arm). Each move's mouse turn is compared
+  with the compass's: the heading is a one-dimensional Kalman filter, predicted by the mouse
+  turn (variance ``mouse_var_deg2`` per move) and corrected by the stop's compass heading
+  (variance ``compass_var_deg2``), except when the two disagree by more than ``gate_sigma``
+  standard deviations: then the compass is disturbed there and its bearing is not used.
+  Inside a move the heading follows the mouse turn (no compass lag), shifted linearly to the
+  filtered heading at the stop.
+
+With the mouse on the robot's centre line and no forward offset (``|m_x| < min_lever_cm``)
+the mouse cannot see turns: the compass is then used as in the paper's dead reckoning (the
+SQUAL fill still applies).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mapper.acquisition import LOW_SQUAL
+from mapper.localization import (
+    DeadReckoning,
+    LocalizationError,
+    MouseMount,
+    integrate_polls,
+    wrap180,
+)
+from mapper.mapping import Pose
+
+LOCALIZATIONS = ("corrected", "paper")
+
+
+@dataclass(frozen=True)
+class CorrectionConfig:
+    fill_polls: int = 10  # good polls on each side of a low-SQUAL run whose mean fills it
+    compass_var_deg2: float = 1.0  # a stop's compass heading: calibrated deviation 0.5 deg + noise
+    mouse_var_deg2: float = 0.05  # one move's mouse turn
+    gate_sigma: float = 3.0  # compass rejected beyond this many standard deviations
+    min_lever_cm: float = 3.0  # the mouse's forward offset needed to see turns
+
+    def __post_init__(self) -> None:
+        if self.fill_polls < 1:
+            raise LocalizationError(f"fill_polls must be >= 1, got {self.fill_polls}")
+        for name in ("compass_var_deg2", "mouse_var_deg2", "gate_sigma"):
+            if not getattr(self, name) > 0:
+                raise LocalizationError(f"{name} must be > 0")
+
+
+def fill_low_squal(counts: np.ndarray, squals: Sequence[int], fill_polls: int) -> tuple[np.ndarray, int]:
+    """``counts`` (polls x 2) with each run of low-SQUAL polls replaced by the mean of up to
+    ``fill_polls`` good polls on either side; returns the counts and how many polls were filled."""
+    out = np.array(counts, dtype=float).reshape(-1, 2)
+    low = np.asarray(squals, dtype=int) < LOW_SQUAL
+    if low.shape[0] != out.shape[0]:
+        raise LocalizationError(f"squals: need one per poll ({out.shape[0]}), got {low.shape[0]}")
+    if not low.any() or low.all():
+        return out, 0
+    good = np.nonzero(~low)[0]
+    edges = np.diff(np.concatenate(([0], low.astype(np.int8), [0])))
+    for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
+        near = np.concatenate([good[good < a][-fill_polls:], good[good >= b][:fill_polls]])
+        out[a:b] = out[near].mean(axis=0)
+    return out, int(low.sum())
+
+
+class CorrectedReckoning(DeadReckoning):
+    """Dead reckoning with the SQUAL fill and the mouse-gated compass (module docstring)."""
+
+    def __init__(
+        self,
+        mount: MouseMount | None = None,
+        *,
+        compass_lag_ns: int = 33_000_000,
+        config: CorrectionConfig | None = None,
+    ) -> None:
+        super().__init__(mount or MouseMount(), compass_lag_ns=compass_lag_ns)
+        self.config = config or CorrectionConfig()
+        self.var_deg2 = 0.0
+        self.rejected: list[int] = []  # moves (1-based: move i arrives at stop i) whose compass was not used
+        self.filled_polls = 0
+        self._moves = 0
+
+    def start(self, bearing_deg: float) -> Pose:
+        self.var_deg2 = 0.0
+        return super().start(bearing_deg)
+
+    def move(
+        self,
+        t_start_ns: int,
+        polls: Sequence[tuple[int, int, int]],
+        compass: Sequence[tuple[int, float]],
+        stop_bearing_deg: float,
+        squals: Sequence[int] | None = None,
+    ) -> Pose:
+        cfg = self.config
+        self._moves += 1
+        if self.heading is None:
+            raise LocalizationError("start(bearing) must come before move()")
+        if not polls or abs(self.mount.x_cm) < cfg.min_lever_cm:
+            return super().move(t_start_ns, self._filled(polls, squals), compass, stop_bearing_deg)
+        arr = np.asarray(self._filled(polls, squals), dtype=float).reshape(-1, 3)
+        dxr, dyr = self.mount.counts_to_robot_cm(arr[:, 1], arr[:, 2])
+        # the turn the offset mouse saw: sideways counts over the lever arm (the centre never moves sideways)
+        dth = np.degrees(np.asarray(dyr) / self.mount.x_cm)
+        theta0 = self.heading.theta_deg
+        mouse_end = theta0 + float(dth.sum())
+        # the compass's heading at the stop, unwrapped near the mouse's
+        z = -wrap180(stop_bearing_deg - self.heading.bearing0)
+        z = mouse_end + wrap180(z - mouse_end)
+        p = self.var_deg2 + cfg.mouse_var_deg2
+        innovation = z - mouse_end
+        if abs(innovation) <= cfg.gate_sigma * math.sqrt(p + cfg.compass_var_deg2):
+            k = p / (p + cfg.compass_var_deg2)
+            theta_end = mouse_end + k * innovation
+            self.var_deg2 = (1.0 - k) * p
+        else:
+            theta_end = mouse_end
+            self.var_deg2 = p
+            self.rejected.append(self._moves)
+        # headings after each poll: the mouse's, shifted linearly to the filtered end
+        frac = np.arange(1, dth.size + 1) / dth.size
+        thetas = np.concatenate(([theta0], theta0 + np.cumsum(dth) + frac * (theta_end - mouse_end)))
+        self.heading.theta_deg = theta_end
+        self.heading._last_bearing = float(stop_bearing_deg)
+        raw = np.asarray(polls, dtype=float).reshape(-1, 3)
+        self.total_counts[0] += int(raw[:, 1].sum())
+        self.total_counts[1] += int(raw[:, 2].sum())
+        self.pose = integrate_polls(self.pose, dxr, dyr, thetas, self.mount)
+        return self.pose
+
+    def _filled(self, polls, squals):
+        if squals is None or not polls:
+            return polls
+        arr = np.asarray(polls, dtype=float).reshape(-1, 3)
+        counts, n = fill_low_squal(arr[:, 1:], squals, self.config.fill_polls)
+        self.filled_polls += n
+        return [(int(t), float(dx), float(dy)) for t, (dx, dy) in zip(arr[:, 0], counts)]
+
+
+def make_localizer(name: str, mount: MouseMount) -> DeadReckoning:
+    """``paper``: the open-loop dead reckoning as the paper; ``corrected`` (default): this module's."""
+    if name == "paper":
+        return DeadReckoning(mount)
+    if name == "corrected":
+        return CorrectedReckoning(mount)
+    raise LocalizationError(f"localization must be one of {LOCALIZATIONS}, got {name!r}")
