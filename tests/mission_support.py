@@ -12,7 +12,10 @@ from typing import Any
 from emulators.session import MissionSession, robot_mounts
 from emulators.world.scenario import Scenario
 from mapper.evaluation import Evaluation, MissionTruth, evaluate_mission, write_outputs
+from mapper.localization_corrected import make_localizer
+from mapper.mapping import MapBuilder, Pose, make_builder, sonar_origin
 from mapper.mission import SRF02_MAX_CM, MissionConfig, MissionResult, run_mission
+from mapper.quality import QualityTruth
 
 
 @dataclass
@@ -52,3 +55,28 @@ def run_scenario(
     if out is not None:
         write_outputs(out, result, evaluation)
     return Run(result, evaluation, None if out is None else Path(out))
+
+
+def relocalize(run: Run, localization: str) -> list[Pose]:
+    """The run's stop poses again from its own moves and bearings, by another localization."""
+    dr = make_localizer(localization, run.result.config.mouse)
+    stops, moves = run.result.stops, run.result.moves
+    poses = [dr.start(stops[0].bearing_deg)]
+    for m, s in zip(moves, stops[1:]):
+        poses.append(dr.move(m.t_start_ns, m.polls, m.compass, s.bearing_deg, squals=m.squals))
+    return poses
+
+
+def remap(run: Run, method: str, poses: list[Pose]) -> MapBuilder:
+    """The run's sweeps mapped again by ``method`` at ``poses`` (the sweeps do not depend on either)."""
+    builder = make_builder(method, run.result.builder.canvas)
+    for stop, pose in zip(run.result.stops, poses):
+        builder.integrate(stop.sweep, pose)
+    return builder
+
+
+def quality_truth(run: Run) -> QualityTruth:
+    """The truth the run's quality block was scored against (the sonar at its mount, true poses)."""
+    acq = run.result.config.acquisition
+    origins = [sonar_origin(s.sweep, p) for s, p in zip(run.result.stops, run.evaluation.true_poses)]
+    return QualityTruth.build(run.result.builder.canvas, run.evaluation.truth_walls, origins, acq.max_cm)

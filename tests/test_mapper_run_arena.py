@@ -22,7 +22,9 @@ from protocol.trace import read_trace
 
 @pytest.fixture(scope="module")
 def arena(tmp_path_factory):
-    return run_scenario(load_scenario(DEFAULT_SCENARIO), out=tmp_path_factory.mktemp("arena"))
+    # the paper's open-loop dead reckoning: these figures measure the compass calibration, which the
+    # corrected localization (the default now) mostly makes up for; its own tests use this run's sweeps
+    return run_scenario(load_scenario(DEFAULT_SCENARIO), out=tmp_path_factory.mktemp("arena"), localization="paper")
 
 
 def test_the_tours_trace_passes_every_conformance_rule(arena):

@@ -17,7 +17,9 @@ from test_mapper_run_arena import PAPER_THRESHOLDS, POSE_MAX_CM, PRE_GLOSSY_MAX_
 
 @pytest.fixture(scope="module")
 def uncalibrated(tmp_path_factory):
-    return run_scenario(load_scenario(DEFAULT_SCENARIO), out=tmp_path_factory.mktemp("uncal"), calibrate=False)
+    return run_scenario(
+        load_scenario(DEFAULT_SCENARIO), out=tmp_path_factory.mktemp("uncal"), calibrate=False, localization="paper"
+    )
 
 
 def test_the_report_says_the_compass_was_not_calibrated(uncalibrated):
