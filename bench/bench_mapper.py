@@ -7,6 +7,9 @@
    pure-Python baseline written here: the same model, cell by cell, over the same windows.
    The baseline's result is checked against the shipped one, so the ratio compares equal
    work. The sweeps are the default run's own (real ranges, real poses).
+3. The arcs method: integration throughput (its free-space grid plus storing the readings)
+   and the time to build its wall and corner hypotheses from all the sweeps, which it does
+   once, when the map is read.
 
     .venv/bin/python bench/bench_mapper.py [--quick]
 """
@@ -25,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import load_scenario
+from mapper.arcs import ArcMap
 from mapper.mapping import (
     Canvas,
     GridConfig,
@@ -180,7 +184,22 @@ def main() -> int:
             )
             if not ok:
                 return 1
+        arcs_rate, _ = rate(lambda sw, po: _integrated(ArcMap(canvas), sw, po), sweeps, poses, 1.0)
+        t1 = time.perf_counter()
+        _integrated(ArcMap(canvas), sweeps, poses).occupied()
+        build = time.perf_counter() - t1
+        print(
+            f"arcs  {cell:g} cm cells ({canvas.n}x{canvas.n}): integrate {arcs_rate:9.1f} sweeps/s "
+            f"({1e3 / arcs_rate:.2f} ms a sweep: the grid's free space plus storing the readings); "
+            f"the hypotheses of all {len(sweeps)} sweeps: {build * 1e3:.0f} ms once, when the map is read"
+        )
     return 0
+
+
+def _integrated(m, sweeps, poses):
+    for s, p in zip(sweeps, poses):
+        m.integrate(s, p)
+    return m
 
 
 if __name__ == "__main__":

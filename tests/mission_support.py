@@ -37,13 +37,19 @@ class Run:
 
 
 def run_scenario(
-    scenario: Scenario, *, out: str | Path | None = None, method: str = "grid", realtime: bool = False, **options: Any
+    scenario: Scenario,
+    *,
+    out: str | Path | None = None,
+    method: str = "grid",
+    realtime: bool = False,
+    seed: int | None = None,
+    **options: Any,
 ) -> Run:
     """``options``: MissionConfig.build's (``max_stops``, ``calibrate``, ``acquisition``, ...)."""
     t0 = time.perf_counter()
     config = MissionConfig.build(**robot_mounts(scenario), method=method, **options)
     trace_path = None if out is None else Path(out) / "trace.jsonl"
-    with MissionSession(scenario, realtime=realtime, trace_path=trace_path, header={"command": "run"}) as s:
+    with MissionSession(scenario, seed=seed, realtime=realtime, trace_path=trace_path, header={"command": "run"}) as s:
         result = run_mission(s.ports, s.clock, config, s.operator, s.observer)
     evaluation = evaluate_mission(
         result,
