@@ -29,7 +29,7 @@ from mapper.quality import baselines, quality
 from mission_support import quality_truth, relocalize, remap, run_scenario
 
 METHODS = ("grid", "paper", "arcs")
-LOCALIZATIONS = ("corrected", "paper")
+LOCALIZATIONS = ("corrected", "paper", "matched")
 
 
 def main() -> int:

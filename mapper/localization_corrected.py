@@ -45,7 +45,7 @@ from mapper.localization import (
 )
 from mapper.mapping import Pose
 
-LOCALIZATIONS = ("corrected", "paper")
+LOCALIZATIONS = ("corrected", "paper", "matched")
 
 
 @dataclass(frozen=True)
@@ -156,9 +156,116 @@ class CorrectedReckoning(DeadReckoning):
 
 
 def make_localizer(name: str, mount: MouseMount) -> DeadReckoning:
-    """``paper``: the open-loop dead reckoning as the paper; ``corrected`` (default): this module's."""
+    """``paper``: the open-loop dead reckoning as the paper; ``corrected`` (default): this module's;
+    ``matched``: corrected, then each sweep matched to the map of the sweeps before it."""
     if name == "paper":
         return DeadReckoning(mount)
     if name == "corrected":
         return CorrectedReckoning(mount)
+    if name == "matched":
+        return MatchedReckoning(mount)
     raise LocalizationError(f"localization must be one of {LOCALIZATIONS}, got {name!r}")
+
+
+# ---------------------------------------------------------------------------- sweep-to-map matching
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    step_cm: float = 1.0  # search grid around the dead-reckoned pose
+    reach_cm: float = 6.0
+    step_deg: float = 0.5
+    reach_deg: float = 2.0
+    sigma_cm: float = 3.0  # the prior: how far the dead reckoning is trusted
+    sigma_deg: float = 1.0
+    arc_step_deg: float = 3.0
+    min_gain: float = 2.0  # log-odds the match must gain over the dead-reckoned pose
+
+
+class SweepMatcher:
+    """Sweep-to-map matching: the new sweep's arcs against a log-odds grid of the sweeps
+    before it. Each reading is scored by the most occupied cell on its arc (the reflector is
+    somewhere on it) minus the occupied cells its inner beam crosses (it saw those free); the
+    pose that maximises the sum less a Gaussian prior around the dead-reckoned pose wins if it
+    gains ``min_gain`` over the dead-reckoned pose itself."""
+
+    def __init__(self, canvas, config: MatchConfig | None = None) -> None:
+        from mapper.mapping import OccupancyGrid
+
+        self.config = config or MatchConfig()
+        self.grid = OccupancyGrid(canvas)
+        self.corrections: list[tuple[float, float, float]] = []
+
+    def refine(self, sweep, pose: Pose) -> Pose:
+        best = self._search(sweep, pose) if self.grid.poses else pose
+        self.corrections.append((best.x_cm - pose.x_cm, best.y_cm - pose.y_cm, best.theta_deg - pose.theta_deg))
+        self.grid.integrate(sweep, best)
+        return best
+
+    def _search(self, sweep, pose: Pose) -> Pose:
+        from mapper.mapping import rotate
+
+        cfg = self.config
+        canvas, lo = self.grid.canvas, self.grid.logodds
+        use = [
+            (r, a)
+            for r, a in zip(sweep.ranges_cm, sweep.angles_deg)
+            if 0 < r <= sweep.max_cm and not (sweep.min_cm > 0 and r <= sweep.min_cm + 1.0)
+        ]
+        if len(use) < 4:
+            return pose
+        r = np.array([u[0] for u in use])[:, None]
+        a = np.array([u[1] for u in use])[:, None]
+        arc = np.arange(-27.0, 27.0 + 1e-9, cfg.arc_step_deg)[None, :]
+        inner = np.linspace(0.2, 1.0, 6)[None, :]
+        shifts = np.arange(-cfg.reach_cm, cfg.reach_cm + 1e-9, cfg.step_cm)
+        turns = np.arange(-cfg.reach_deg, cfg.reach_deg + 1e-9, cfg.step_deg)
+        best, best_val, base_val = pose, -np.inf, None
+        for dth in turns:
+            th = pose.theta_deg + dth
+            sx, sy = rotate(sweep.sensor_x_cm, sweep.sensor_y_cm, th)
+            ang = np.radians(th + a + arc)
+            ax_ = np.radians(th + a)
+            for dx in shifts:
+                for dy in shifts:
+                    ox, oy = pose.x_cm + dx + sx, pose.y_cm + dy + sy
+                    rows, cols = canvas.cell_of(ox + r * np.cos(ang), oy + r * np.sin(ang))
+                    hit = _lookup(canvas, lo, rows, cols).max(axis=1)
+                    d = np.maximum(r - 10.0, 0.0) * inner
+                    rows, cols = canvas.cell_of(ox + d * np.cos(ax_), oy + d * np.sin(ax_))
+                    crossed = np.maximum(_lookup(canvas, lo, rows, cols), 0.0).sum(axis=1)
+                    val = float(np.sum(np.clip(hit, 0.0, None) - crossed))
+                    prior = 0.5 * ((dx * dx + dy * dy) / cfg.sigma_cm**2 + (dth / cfg.sigma_deg) ** 2)
+                    if dx == 0 and dy == 0 and dth == 0:
+                        base_val = val
+                    if val - prior > best_val:
+                        best_val, best = val - prior, Pose(pose.x_cm + dx, pose.y_cm + dy, th)
+        if base_val is None or best_val < base_val + cfg.min_gain:
+            return pose
+        return best
+
+
+def _lookup(canvas, lo: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    ok = canvas.inside(rows, cols)
+    out = np.zeros(rows.shape, dtype=float)
+    out[ok] = lo[rows[ok], cols[ok]]
+    return out
+
+
+class MatchedReckoning(CorrectedReckoning):
+    """The corrected dead reckoning, then each stop's pose refined by sweep-to-map matching
+    (``refine``, called by the mission with the stop's sweep); the refined pose is where the
+    next move starts. Measured (docs/mapper.md): with 12 readings a stop it does not improve
+    on the corrected dead reckoning, so it is not the default."""
+
+    def __init__(self, mount: MouseMount | None = None, *, canvas=None, match: MatchConfig | None = None) -> None:
+        from mapper.mapping import Canvas
+
+        super().__init__(mount)
+        self.matcher = SweepMatcher(canvas or Canvas(), match)
+
+    def refine(self, sweep, pose: Pose) -> Pose:
+        self.pose = self.matcher.refine(sweep, pose)
+        if self.heading is not None:
+            self.heading.theta_deg = self.pose.theta_deg
+        return self.pose

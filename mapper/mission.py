@@ -187,6 +187,9 @@ def run_mission(
         else:
             m = moves[-1]
             pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg, squals=m.squals)
+        refine = getattr(dr, "refine", None)  # the matched localization: sweep-to-map matching
+        if refine is not None:
+            pose = refine(stop.sweep, pose)
         builder.integrate(stop.sweep, pose)
         observer.swept(i, stop.t_ns, (pose.x_cm, pose.y_cm, pose.theta_deg), stop.raw_cm, stop.bearing_deg)
         stops.append(stop)

@@ -67,9 +67,15 @@ def relocalize(run: Run, localization: str) -> list[Pose]:
     """The run's stop poses again from its own moves and bearings, by another localization."""
     dr = make_localizer(localization, run.result.config.mouse)
     stops, moves = run.result.stops, run.result.moves
-    poses = [dr.start(stops[0].bearing_deg)]
-    for m, s in zip(moves, stops[1:]):
-        poses.append(dr.move(m.t_start_ns, m.polls, m.compass, s.bearing_deg, squals=m.squals))
+    refine = getattr(dr, "refine", None)  # as the mission does (mapper/mission.py)
+    poses = []
+    for i, s in enumerate(stops):
+        if i == 0:
+            pose = dr.start(s.bearing_deg)
+        else:
+            m = moves[i - 1]
+            pose = dr.move(m.t_start_ns, m.polls, m.compass, s.bearing_deg, squals=m.squals)
+        poses.append(refine(s.sweep, pose) if refine is not None else pose)
     return poses
 
 
