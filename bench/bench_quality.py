@@ -9,6 +9,10 @@ parts, with the mean distance), agreement, pose error mean/max, the same score w
 poses and the drift cost (true-pose score - score: mean and worst seed), and per scenario the baselines.
 
     .venv/bin/python bench/bench_quality.py [--seeds 1,2,3,4,5] [--scenarios arena,paper-fig3]
+                                            [--picture PNG]
+
+``--picture``: the methods side by side (paper, grid, arcs; corrected localization) on the
+first scenario and seed, each drawn by mapper/render.py with its score in the caption.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="1,2,3,4,5")
     ap.add_argument("--scenarios", default="arena,paper-fig3")
+    ap.add_argument("--picture", default=None, metavar="PNG", help="write the methods side by side here")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     t0 = time.perf_counter()
@@ -49,6 +54,8 @@ def main() -> int:
             true = run.evaluation.true_poses
             b = baselines(qt, [(p.x_cm, p.y_cm) for p in true])
             base.setdefault(name, []).append({k: v["score"] for k, v in b.items()})
+            if args.picture and seed == seeds[0] and name == args.scenarios.split(",")[0]:
+                side_by_side(args.picture, run, qt, f"{name}, seed {seed}")
             for loc in LOCALIZATIONS:
                 poses = relocalize(run, loc)
                 err = [math.hypot(p.x_cm - t.x_cm, p.y_cm - t.y_cm) for p, t in zip(poses, true)]
@@ -97,6 +104,48 @@ def main() -> int:
 
 def _layers(builder):
     return builder.occupied(), builder.free()
+
+
+def side_by_side(path: str, run, qt, title: str) -> None:
+    """paper | grid | arcs at the run's (corrected) poses, each rendered as map.png is, captioned."""
+    import tempfile
+
+    from PIL import Image, ImageDraw
+
+    from mapper.render import render
+
+    tiles = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for method in METHODS[1::-1] + METHODS[2:]:  # paper, grid, arcs
+            b = remap(run, method, run.est_poses)
+            q = quality(qt, b.occupied(), b.free())
+            png = Path(tmp) / f"{method}.png"
+            prob = b.probability() if method == "grid" else None
+            render(
+                png,
+                b.canvas,
+                b.occupied(),
+                b.free(),
+                run.est_poses,
+                run.evaluation.true_poses,
+                truth_walls=run.evaluation.truth_walls,
+                probability=prob,
+                target_px=520,
+            )
+            tile = Image.open(png).convert("RGB")
+            cap = Image.new("RGB", (tile.width, 28), "white")
+            ImageDraw.Draw(cap).text((6, 8), f"{method}: score {q['score']:.2f} ({title})", fill="black")
+            both = Image.new("RGB", (tile.width, tile.height + 28), "white")
+            both.paste(cap, (0, 0))
+            both.paste(tile, (0, 28))
+            tiles.append(both)
+    out = Image.new("RGB", (sum(t.width for t in tiles) + 8 * (len(tiles) - 1), max(t.height for t in tiles)), "white")
+    x = 0
+    for t in tiles:
+        out.paste(t, (x, 0))
+        x += t.width + 8
+    out.save(path, optimize=True)
+    print(f"# wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":
