@@ -28,7 +28,9 @@ So, after every sweep (the map is rebuilt from all readings so far):
    whose arc passes through it; a reading whose cone holds the point nearer than its range
    contradicts it (a corner echoes from any direction).
 3. Walls are drawn as segments over the span their readings saw (the feet and edge hits,
-   split at gaps of more than ``max_gap_cm``, extended by ``extend_cm``), minus the cells a
+   split at gaps of more than ``max_gap_cm``; each end extended to the crossing with another
+   accepted wall within ``corner_reach_cm`` if that crossing lies within ``corner_near_cm``
+   of where the other wall was seen, else by ``extend_cm``), minus the cells a
    reading contradicts (inside its inner cone, nearer than its range: a doorway); corners
    as single cells.
 4. Free space: the grid's cone model (an internal ``OccupancyGrid``), never on a wall or
@@ -62,6 +64,7 @@ class ArcsConfig:
     max_gap_cm: float = 70.0  # a wall's span splits at a gap of its readings larger than this
     extend_cm: float = 50.0  # each span is drawn this much past its outermost readings (no corner in reach)
     corner_reach_cm: float = 200.0  # or on to the crossing with another wall this near
+    corner_near_cm: float = 100.0  # ... if the crossing is this near the span the other wall was seen over
     carve_deg: float = 15.0  # a reading clears a drawn wall cell inside this half-angle of its axis
     min_tol_cm: float = 1.0
     grid: GridConfig = field(default_factory=GridConfig)
@@ -154,9 +157,14 @@ class ArcMap:
             return occ
         explained = np.zeros(rd.r.size, dtype=bool)
         lines = wall_hypotheses(rd, self.config)
+        seen = []  # each wall's line and the span its readings hit, for the others' corners
         for nx, ny, c, members in lines:
+            hx, hy = _hit_points(rd, nx, ny, c, members, self.config)
+            along = hx * -ny + hy * nx
+            seen.append((nx, ny, c, float(along.min()), float(along.max())))
+        for k, (nx, ny, c, members) in enumerate(lines):
             explained |= members
-            for span in self._spans(rd, nx, ny, c, members, [(a, b, k) for a, b, k, _ in lines]):
+            for span in self._spans(rd, nx, ny, c, members, seen[:k] + seen[k + 1 :]):
                 self.walls.append(span)
         for px, py, members in corner_hypotheses(rd, ~explained, self.config):
             explained |= members
@@ -181,7 +189,7 @@ class ArcMap:
         s = np.sort(hx * tx + hy * ty)
         if s.size == 0:
             return []
-        crossings = _crossings(nx, ny, c, others)
+        crossings = _crossings(nx, ny, c, others, self.config.corner_near_cm)
         cuts = np.nonzero(np.diff(s) > cfg.max_gap_cm)[0]
         starts = np.concatenate(([s[0]], s[cuts + 1]))
         ends = np.concatenate((s[cuts], [s[-1]]))
@@ -205,17 +213,19 @@ class ArcMap:
 # ---------------------------------------------------------------------------- walls
 
 
-def _crossings(nx: float, ny: float, c: float, others) -> np.ndarray:
-    """Positions along the line (n.x = c, direction (-ny, nx)) where other lines at more
-    than 30 degrees to it cross it."""
+def _crossings(nx: float, ny: float, c: float, others, near_cm: float) -> np.ndarray:
+    """Positions along the line (n.x = c, direction (-ny, nx)) where other walls at more
+    than 30 degrees to it cross it, within ``near_cm`` of the span the other wall was seen
+    over (a corner both walls reach, not a crossing of their lines far away)."""
     out = []
-    for mx, my, d in others:
+    for mx, my, d, lo, hi in others:
         det = nx * my - ny * mx
         if abs(det) < math.sin(math.radians(30.0)):
             continue
         x = (c * my - d * ny) / det
         y = (nx * d - mx * c) / det
-        out.append(x * -ny + y * nx)
+        if lo - near_cm <= x * -my + y * mx <= hi + near_cm:
+            out.append(x * -ny + y * nx)
     return np.array(out, dtype=float)
 
 
