@@ -16,8 +16,9 @@ places, and the robot's own sensors say when each happens:
   sensor's sideways counts in the robot frame are the turn: ``d_theta = d_y / m_x`` (radians,
   per poll; the forward offset ``m_x`` is the lever arm). Each move's mouse turn is compared
   with the compass's: the heading is a one-dimensional Kalman filter, predicted by the mouse
-  turn (variance ``mouse_var_deg2`` per move) and corrected by the stop's compass heading
-  (variance ``compass_var_deg2``), except when the two disagree by more than ``gate_sigma``
+  turn (variance ``mouse_var_deg2`` per move, plus ``fill_var_deg2`` for each poll the SQUAL
+  fill made up: the fill cannot know whether the robot was turning then) and corrected by the
+  stop's compass heading (variance ``compass_var_deg2``), except when the two disagree by more than ``gate_sigma``
   standard deviations: then the compass is disturbed there and its bearing is not used.
   Inside a move the heading follows the mouse turn (no compass lag), shifted linearly to the
   filtered heading at the stop.
@@ -51,16 +52,18 @@ LOCALIZATIONS = ("corrected", "paper", "matched")
 @dataclass(frozen=True)
 class CorrectionConfig:
     fill_polls: int = 10  # good polls on each side of a low-SQUAL run whose mean fills it
-    compass_var_deg2: float = 1.0  # a stop's compass heading: calibrated deviation 0.5 deg + noise
-    mouse_var_deg2: float = 0.05  # one move's mouse turn
+    # measured on both embedded scenarios, seeds 1-5, against the true headings (docs/mapper.md):
+    compass_var_deg2: float = 0.6  # a stop's compass heading (calibrated): 0.77 deg RMS
+    mouse_var_deg2: float = 0.001  # one move's mouse turn with every poll tracked: 0.005 deg RMS (a margin kept)
+    fill_var_deg2: float = 0.0001  # more per poll the SQUAL fill made up (chosen on seeds 1-5: docs/mapper.md)
     gate_sigma: float = 3.0  # compass rejected beyond this many standard deviations
     min_lever_cm: float = 3.0  # the mouse's forward offset needed to see turns
 
     def __post_init__(self) -> None:
         if self.fill_polls < 1:
             raise LocalizationError(f"fill_polls must be >= 1, got {self.fill_polls}")
-        for name in ("compass_var_deg2", "mouse_var_deg2", "gate_sigma"):
-            if not getattr(self, name) > 0:
+        for name in ("compass_var_deg2", "mouse_var_deg2", "fill_var_deg2", "gate_sigma"):
+            if not getattr(self, name) >= 0:
                 raise LocalizationError(f"{name} must be > 0")
 
 
@@ -116,6 +119,7 @@ class CorrectedReckoning(DeadReckoning):
             raise LocalizationError("start(bearing) must come before move()")
         if not polls or abs(self.mount.x_cm) < cfg.min_lever_cm:
             return super().move(t_start_ns, self._filled(polls, squals), compass, stop_bearing_deg)
+        filled_before = self.filled_polls
         arr = np.asarray(self._filled(polls, squals), dtype=float).reshape(-1, 3)
         dxr, dyr = self.mount.counts_to_robot_cm(arr[:, 1], arr[:, 2])
         # the turn the offset mouse saw: sideways counts over the lever arm (the centre never moves sideways)
@@ -125,7 +129,7 @@ class CorrectedReckoning(DeadReckoning):
         # the compass's heading at the stop, unwrapped near the mouse's
         z = -wrap180(stop_bearing_deg - self.heading.bearing0)
         z = mouse_end + wrap180(z - mouse_end)
-        p = self.var_deg2 + cfg.mouse_var_deg2
+        p = self.var_deg2 + cfg.mouse_var_deg2 + cfg.fill_var_deg2 * (self.filled_polls - filled_before)
         innovation = z - mouse_end
         if abs(innovation) <= cfg.gate_sigma * math.sqrt(p + cfg.compass_var_deg2):
             k = p / (p + cfg.compass_var_deg2)
