@@ -1,8 +1,8 @@
 """`sonarhil run`: the main job. A scenario's robot tour through the emulated devices, mapped.
 
     sonarhil run [SCENARIO] [--scenario NAME|PATH] [--out DIR] [--seed N]
-                 [--method grid|paper] [--cell-cm CM] [--stops N] [--no-calibrate]
-                 [--compare] [--realtime] [--no-progress]
+                 [--method grid|paper|arcs] [--localization corrected|paper|matched] [--cell-cm CM]
+                 [--stops N] [--no-calibrate] [--compare] [--realtime] [--no-progress]
 
 Builds the world from the scenario (default: the embedded ``arena``), the rig of emulated
 devices sensing it, and opens the ports as a user's program would: pyserial URLs
@@ -39,6 +39,7 @@ from emulators.clock import NS_PER_S
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import Scenario, load_scenario
 from mapper.evaluation import MissionTruth, accuracy, evaluate_mission, write_outputs
+from mapper.localization_corrected import LOCALIZATIONS
 from mapper.mapping import METHODS, MapBuilder, make_builder
 from mapper.mission import SRF02_MAX_CM, MissionConfig, MissionInterrupted, MissionResult, run_mission
 from sonarhil import options
@@ -160,7 +161,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--method",
         choices=METHODS,
         default="grid",
-        help="map method: grid, a log-odds occupancy grid; paper, the paper's algorithm exactly (default: grid)",
+        help="map method: grid, a log-odds occupancy grid; paper, the paper's algorithm exactly; arcs, wall and "
+        "corner hypotheses from arcs across stops (default: grid)",
+    )
+    parser.add_argument(
+        "--localization",
+        choices=LOCALIZATIONS,
+        default="corrected",
+        help="corrected: dead reckoning that distrusts low-SQUAL mouse polls and a compass the mouse's turn "
+        "disagrees with; paper: the paper's open-loop dead reckoning (default: corrected)",
     )
     parser.add_argument(
         "--cell-cm",
@@ -265,6 +274,7 @@ def run(args: argparse.Namespace) -> int:
         cell_cm=args.cell_cm,
         max_stops=args.stops,
         calibrate=not args.no_calibrate,
+        localization=args.localization,
     )
     outdir = _prepare_out(args.out or str(default_out(scenario.name, args.method)))
     outputs = RunDirectory(outdir)
@@ -287,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
                 "status": status,
                 "scenario": scenario.name,
                 "method": args.method,
+                "localization": args.localization,
                 "seed": seed,
                 "realtime": args.realtime,
             }
@@ -306,7 +317,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{r['scenario']}: {r['stops']} stops{'' if status == 'complete' else ' (interrupted)'}, method {r['method']}, "
         f"walls precision {r['walls']['precision']:.2f} recall {r['walls']['recall']:.2f}, "
-        f"free IoU {r['free']['iou']:.2f}, pose error mean {r['pose']['mean_err_cm']:.1f} cm "
+        f"free IoU {r['free']['iou']:.2f}, quality score {r['quality']['score']:.2f}, "
+        f"pose error mean {r['pose']['mean_err_cm']:.1f} cm "
         f"max {r['pose']['max_err_cm']:.1f} cm; compass "
         f"{'calibrated' if r['compass']['calibrated'] else 'not calibrated'}; simulated {r['time']['sim_s']:.1f} s "
         f"in {r['time']['wall_s']:.1f} s wall"
