@@ -45,10 +45,17 @@ def test_serial_wait_is_per_address_and_restarts_with_each_ranging():
     ]
     events.sort(key=lambda e: e["t_ns"])
     assert [f.t_ns for f in check_trace(events, ["srf02-serial-wait"])] == [10 * MS + 64_999_000]
-    # a second ranging of address 1 restarts its clock: 65 ms after the first is early for the second
+    # a second ranging of address 1 sent during the first is ignored (SRF02-DEC-5): it does not restart the
+    # clock, so 65 ms after the first is in time; the ignored command is srf02-busy-command's finding
     again = serial_session(65 * MS, address=1)
     again.insert(1, ev(40 * MS, "srf02", "serial", dir="host>dev", data="0151"))
-    assert [f.t_ns for f in check_trace(again, ["srf02-serial-wait"])] == [68 * MS]
+    assert check_trace(again, ["srf02-serial-wait"]) == []
+    assert [f.t_ns for f in check_trace(again, ["srf02-busy-command"])] == [40 * MS]
+    # a ranging after the first one ended does restart it
+    later = serial_session(65 * MS - 1, address=1, t0=70 * MS)
+    assert [f.t_ns for f in check_trace(serial_session(66 * MS, address=1) + later, ["srf02-serial-wait"])] == [
+        135 * MS - 1
+    ]
 
 
 def i2c_event(t, *msgs, addr=0x70, ack=True):
@@ -85,18 +92,16 @@ def test_i2c_ready_poll_excuses_an_early_read_but_a_busy_poll_does_not():
     assert [f.t_ns for f in check_trace(busy_poll, ["srf02-i2c-wait"])] == [t0 + 11 * MS]
 
 
-def test_device_side_violations_are_found_and_host_side_ones_belong_to_reception():
+def test_device_side_violations_are_found_and_serial_ones_belong_to_the_reception_rules():
     events = [
-        ev(1, "srf02", "violation", dir="dev>host", rx="00", why="framing error"),
-        ev(2, "srf02", "violation", dir="host>dev", rx="d1", why="parity error"),
+        ev(1, "srf02", "violation", dir="dev>host", rx="00", errors=["framing"], why="framing error"),
+        ev(2, "srf02", "violation", dir="host>dev", rx="d1", errors=["parity"], why="parity error"),
         ev(3, "tic", "violation", why="read with timeout=None would block forever"),
     ]
-    assert [(f.t_ns, f.port) for f in check_trace(events, ["no-device-timing-violations"])] == [
-        (1, "srf02"),
-        (3, "tic"),
-    ]
-    assert "framing error" in check_trace(events, ["no-device-timing-violations"])[0].message
+    assert [(f.t_ns, f.port) for f in check_trace(events, ["no-device-timing-violations"])] == [(3, "tic")]
+    assert "block forever" in check_trace(events, ["no-device-timing-violations"])[0].message
     assert [f.t_ns for f in check_trace(events, ["serial-clean-reception"])] == [2]
+    assert [f.t_ns for f in check_trace(events, ["serial-host-reception"])] == [1]
 
 
 def test_only_injected_faults_are_counted():
@@ -152,7 +157,7 @@ def test_findings_at_one_instant_are_ordered_by_rule_name():
     # the rules are passed (and registered) in an order other than by name: equal times sort by name
     events = [
         ev(7, "i2c", "fault", fault="nak", injected=True, target="x", why="x"),
-        ev(7, "srf02", "violation", dir="dev>host", rx="00", why="x"),
+        ev(7, "srf02", "violation", rx="00", why="x"),
         ev(7, "srf02", "violation", dir="host>dev", rx="00", why="x"),
         ev(2, "srf02", "truth", shaft_moving=True, shaft_deg=1.0),
     ]

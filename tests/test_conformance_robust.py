@@ -78,4 +78,6 @@ def test_an_empty_write_before_a_read_is_judged_not_crashed():
         "ack": True,
         "msgs": [{"op": "w", "data": ""}, {"op": "r", "data": "06"}],
     }
-    assert check_trace([ranging, probe]) == []
+    # the probe sets no pointer: the read begins where the command write left it (register 1,
+    # docs/devices/srf02.md SRF02-DEC-11), which is the one finding
+    assert [(f.rule, f.evidence["register"]) for f in check_trace([ranging, probe])] == [("srf02-i2c-wait", 1)]

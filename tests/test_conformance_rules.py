@@ -119,14 +119,17 @@ def synthetic(*events):
 
 
 def test_line_settings_compare_as_settings_and_garbage_is_a_finding_not_a_crash():
+    """Settings are judged on the bytes sent at them (docs/devices/tic.md TIC-LINK-1): a line
+    event alone is no finding, a byte at 8N1.5 is; unreadable settings are a finding, not a crash."""
     events = synthetic(
         (1, "srf02", "line", {"baud": 9600, "bits": 8, "parity": "N", "stop": 2.0, "device": "9600 8N2"}),
         (2, "tic", "line", {"baud": 9600, "bits": 8, "parity": "N", "stop": 1.5, "device": "9600 8N1"}),
         (3, "srf02", "line", {"baud": "fast", "bits": 8, "parity": "N", "stop": 2, "device": "9600 8N2"}),
+        (4, "tic", "serial", {"dir": "host>dev", "data": "83"}),
     )
     findings = check_trace(events, ["serial-line-settings"])
-    assert [f.t_ns for f in findings] == [2, 3]
-    assert "8N1.5" in findings[0].message and "unreadable" in findings[1].message
+    assert [f.t_ns for f in findings] == [3, 4]
+    assert "unreadable" in findings[0].message and "8N1.5" in findings[1].message
 
 
 def test_ping_while_the_shaft_moves_is_found_only_when_it_moved():
