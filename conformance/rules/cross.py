@@ -13,10 +13,9 @@ from .base import Context, Event, Finding, rule
 from .wire import (
     CMPS03_I2C,
     SRF02_I2C,
-    TicCmd,
     hexdata,
     i2c_accesses,
-    is_srf02_port,
+    is_tic_port,
     registers_read,
     spi_accesses,
     tic_commands,
@@ -143,10 +142,17 @@ def _reply_read(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     me = _reply_read
     # serial: replies the device sends (dev>host bytes) before the next host command on that line
     pending: dict[str, tuple[int, int, str, Event]] = {}  # port -> bytes expected, bytes seen, what, cmd event
-    serial_cmds = {id(c.ev): c for c in srf02_rules.commands(events) if not c.i2c}
-    tic_cmds: dict[int, list[TicCmd]] = {}
+    steps: dict[int, list[tuple[str, int, Event]]] = {}  # event -> (what, reply length) per command in it
+    for c in srf02_rules.commands(events):
+        if not c.i2c:
+            want = REPLY_LENGTH.get(c.command, 0) if c.accepted else 0
+            steps.setdefault(id(c.ev), []).append((f"0x{c.command:02x} to {c.name}", want, c.ev))
     for tc in tic_commands(events, ctx):
-        tic_cmds.setdefault(id(tc.ev), []).append(tc)
+        if tc.cmd in (T.GET_VARIABLE, T.GET_VARIABLE_AND_CLEAR_ERRORS, T.GET_SETTING) and tc.value is not None:
+            want = tc.value[1] if is_tic_port(tc.key) else 0
+        else:
+            want = 0
+        steps.setdefault(id(tc.ev), []).append((f"{tc.raw.hex()} to {tc.key}", want, tc.ev))
     for ev in events:
         port = str(ev["port"])
         if ev["kind"] != "serial":
@@ -156,22 +162,18 @@ def _reply_read(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
                 want, got, what, cev = pending[port]
                 pending[port] = (want, got + len(hexdata(ev)), what, cev)
             continue
-        if port in pending:
-            want, got, what, cev = pending.pop(port)
-            if got < want:
-                yield me.finding(
-                    ev,
-                    f"next command on {port} after {got} of the {want} reply byte(s) of {what}",
-                    reply_command=what,
-                    command_ns=cev["t_ns"],
-                )
-        if is_srf02_port(port):
-            c = serial_cmds.get(id(ev))
-            if c is not None and c.accepted and c.command in REPLY_LENGTH:
-                pending[port] = (REPLY_LENGTH[c.command], 0, f"0x{c.command:02x} to {c.name}", ev)
-        for tc in tic_cmds.get(id(ev), []):
-            if tc.cmd in (T.GET_VARIABLE, T.GET_VARIABLE_AND_CLEAR_ERRORS, T.GET_SETTING):
-                pending[port] = (tc.value[1], 0, f"block read 0x{tc.raw.hex()}", ev)
+        for what_next, want_next, _ in steps.get(id(ev), []):
+            if port in pending:
+                want, got, what, cev = pending.pop(port)
+                if got < want:
+                    yield me.finding(
+                        ev,
+                        f"{what_next} sent after {got} of the {want} reply byte(s) of {what}",
+                        reply_command=what,
+                        command_ns=cev["t_ns"],
+                    )
+            if want_next:
+                pending[port] = (want_next, 0, what_next, ev)
     # I2C: both range bytes before the next command to that ranger
     seen: dict[tuple[str, int], set[int]] = {}
     for acc in i2c_accesses(events, SRF02_I2C):

@@ -1,0 +1,26 @@
+// zoo: expect=srf02-serial-wait
+// C termios at 9600 8N2, asks for the range after 30 ms ("the wall is close").
+#include <fcntl.h>
+#include <stdio.h>
+#include <termios.h>
+#include <unistd.h>
+
+int main(int argc, char **argv) {
+    int fd = open(argv[1], O_RDWR | O_NOCTTY);
+    if (fd < 0) { perror("tty"); return 1; }
+    struct termios tio;
+    tcgetattr(fd, &tio);
+    cfmakeraw(&tio);
+    cfsetspeed(&tio, B9600);
+    tio.c_cflag |= CSTOPB;
+    tio.c_cc[VMIN] = 0;
+    tio.c_cc[VTIME] = 5;
+    tcsetattr(fd, TCSANOW, &tio);
+    unsigned char start[2] = {0x00, 0x51}, get[2] = {0x00, 0x5E}, reply[2] = {0, 0};
+    write(fd, start, 2);
+    usleep(30000);
+    write(fd, get, 2);
+    read(fd, reply, 2);
+    printf("%d cm\n", reply[0] << 8 | reply[1]);
+    return 0;
+}
