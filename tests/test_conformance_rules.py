@@ -5,6 +5,7 @@ smbus2-compatible bus, spidev-compatible SPI), plus hand-written events where th
 edge matters.
 """
 
+import json
 import subprocess
 import sys
 
@@ -176,6 +177,9 @@ def test_check_cli_exit_status_follows_findings(tmp_path):
             clock.sleep_ns(wait * MS)
             bus.read_i2c_block_data(0x70, 2, 2)
 
+    def ok_events(path):
+        return len(path.read_text().splitlines()) - 1
+
     def run(path):
         return subprocess.run(
             [sys.executable, "-m", "sonarhil", "check", str(path), "--json"],
@@ -185,7 +189,21 @@ def test_check_cli_exit_status_follows_findings(tmp_path):
         )
 
     ok, found = run(good), run(bad)
-    assert ok.returncode == 0 and ok.stdout == ""
+    assert ok.returncode == 0 and [json.loads(line) for line in ok.stdout.splitlines()] == [
+        {
+            "summary": {
+                "events": ok_events(good),
+                "findings": 0,
+                "error": 0,
+                "warning": 0,
+                "info": 0,
+                "rules": {},
+                "torn_tail": False,
+                "fail_on": "error",
+                "failed": False,
+            }
+        }
+    ]
     assert found.returncode == 1 and '"srf02-i2c-wait"' in found.stdout
     missing = subprocess.run(
         [sys.executable, "-m", "sonarhil", "check", str(tmp_path / "nope.jsonl")],

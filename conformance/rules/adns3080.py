@@ -4,6 +4,7 @@ timing (tSRAD, tSWW, tSWR, tSRW, tSRR) and the SPI mode and clock, all from the 
 from __future__ import annotations
 
 import itertools
+import statistics
 from collections.abc import Iterator, Sequence
 
 from protocol import adns3080 as adns
@@ -84,7 +85,7 @@ def _motion_order(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
 
 def _limit_ns(cpi: int, counts_per_s: float) -> int:
     """The longest poll interval that keeps the deltas within 127 counts at ``counts_per_s``."""
-    return int(MAX_COUNTS / counts_per_s * 1e9)
+    return round(MAX_COUNTS / counts_per_s * 1e9)
 
 
 def _speed_counts_per_s(seq: list[tuple[SpiAccess, int, int, int]]) -> float | None:
@@ -106,9 +107,9 @@ def _speed_counts_per_s(seq: list[tuple[SpiAccess, int, int, int]]) -> float | N
 )
 def _poll_interval(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     """The speed in force is the fastest the deltas show; a trace whose deltas show no motion
-    (a still floor, or deltas never read) is judged at ADNS-DRV-1's design speed, 0.5 m/s. Gaps
-    are judged in a polling loop (the gaps either side alike) or while the sensor reports motion
-    at both ends, not across a pause."""
+    (a still floor, or deltas never read) is judged at ADNS-DRV-1's design speed, 0.5 m/s. The
+    loop's interval is the median of its gaps: a pause between loops or a host the scheduler
+    stalled once does not make it slow (counts lost in a stall are adns-no-overflow's)."""
     cpi: dict[str, int] = {}
     reads: dict[str, list[tuple[SpiAccess, int, int, int]]] = {}  # port -> access, motion, cpi, max |delta|
     for acc in spi_accesses(events):
@@ -127,30 +128,30 @@ def _poll_interval(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
             seq[-1] = (poll, mot, res, max(counts, abs(adns.s8(acc.data[0]))))
     for port, polls in reads.items():
         observed = _speed_counts_per_s(polls)
-        gaps = [(b[0].t_ns - a[0].t_ns, a, b) for a, b in itertools.pairwise(polls)]
-        reported = False
-        for i, (gap, a, b) in enumerate(gaps):
-            rate = observed if observed is not None else adns.counts_from_m(DESIGN_SPEED_M_S, b[2])
-            limit = _limit_ns(b[2], rate)
-            if gap <= limit:
-                reported = False
+        by_cpi: dict[int, list[tuple[int, SpiAccess]]] = {}
+        for a, b in itertools.pairwise(polls):
+            by_cpi.setdefault(b[2], []).append((b[0].t_ns - a[0].t_ns, b[0]))
+        for res, gaps in by_cpi.items():
+            if len(gaps) < 2:
+                continue  # two reads are not a polling loop
+            rate = observed if observed is not None else adns.counts_from_m(DESIGN_SPEED_M_S, res)
+            limit = _limit_ns(res, rate)
+            typical = int(statistics.median(g for g, _ in gaps))
+            if typical <= limit:
                 continue
-            neighbours = [gaps[j][0] for j in (i - 1, i + 1) if 0 <= j < len(gaps)]
-            periodic = any(abs(g - gap) <= gap // 4 for g in neighbours)  # a polling loop, not a pause
-            moving = bool(a[1] & adns.MOTION_MOT) and bool(b[1] & adns.MOTION_MOT)
-            if (periodic or moving) and not reported:
-                reported = True
-                speed = "the speed the deltas show" if observed is not None else "0.5 m/s (ADNS-DRV-1)"
-                yield _poll_interval.finding(
-                    b[0].ev,
-                    f"Motion polled every {ms(gap)} at {b[2]} cpi: at {speed} the deltas pass 127 counts after "
-                    f"{ms(limit)}",
-                    port=port,
-                    interval_ns=gap,
-                    limit_ns=limit,
-                    cpi=b[2],
-                    counts_per_s=round(rate, 1),
-                )
+            first = next(acc for g, acc in gaps if g > limit)
+            speed = "the speed the deltas show" if observed is not None else "0.5 m/s (ADNS-DRV-1)"
+            yield _poll_interval.finding(
+                first.ev,
+                f"Motion polled every {ms(typical)} (median of {len(gaps)} intervals) at {res} cpi: at {speed} the "
+                f"deltas pass 127 counts after {ms(limit)}",
+                port=port,
+                interval_ns=typical,
+                longest_ns=max(g for g, _ in gaps),
+                limit_ns=limit,
+                cpi=res,
+                counts_per_s=round(rate, 1),
+            )
 
 
 @rule(

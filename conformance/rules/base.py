@@ -8,6 +8,7 @@ evidence: rule, fact, time, port, bytes, the command before it.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -158,12 +159,44 @@ def check_trace(
     if unknown:
         raise ValueError(f"unknown rule(s) {', '.join(unknown)}; known: {', '.join(RULES)}")
     findings = [f for name in selected for f in RULES[name].check(events, header)]
-    return sorted(findings, key=lambda f: (f.t_ns, f.rule))
+    actions = _host_actions(events) if findings else {}
+    return sorted((_with_preceding(f, actions) for f in findings), key=lambda f: (f.t_ns, f.rule))
+
+
+def host_action(ev: Event) -> str | None:
+    """A host action on a wire in a few characters (``w 0051``, ``w 02 r 0064``, ``tx 0200``), or None."""
+    if ev["kind"] == "serial" and ev.get("dir") == "host>dev":
+        return f"w {ev.get('data', '')}"
+    if ev["kind"] == "i2c":
+        parts = [f"{m.get('op', '?')} {m.get('data', 'nak')}" for m in ev.get("msgs", []) if isinstance(m, dict)]
+        return f"@0x{ev.get('addr', 0):02x} " + " ".join(parts)
+    if ev["kind"] == "spi":
+        return f"tx {ev.get('tx', '')}"
+    return None
+
+
+def _host_actions(events: Sequence[Event]) -> dict[str, tuple[list[int], list[dict[str, Any]]]]:
+    """Per port: the times and descriptions of the host's actions, in time order."""
+    out: dict[str, tuple[list[int], list[dict[str, Any]]]] = {}
+    for ev in sorted(events, key=lambda e: e["t_ns"]):
+        action = host_action(ev)
+        if action is not None:
+            times, items = out.setdefault(str(ev["port"]), ([], []))
+            times.append(int(ev["t_ns"]))
+            items.append({"t_ns": int(ev["t_ns"]), "action": action})
+    return out
+
+
+def _with_preceding(f: Finding, actions: dict[str, tuple[list[int], list[dict[str, Any]]]]) -> Finding:
+    """Evidence gets ``before``: the host's last action on the finding's port before it."""
+    if "before" in f.evidence or f.port not in actions:
+        return f
+    times, items = actions[f.port]
+    i = bisect.bisect_left(times, f.t_ns)
+    if i == 0:
+        return f
+    return Finding(f.rule, f.t_ns, f.port, f.message, f.severity, f.fact, {**f.evidence, "before": items[i - 1]})
 
 
 def ms(dt_ns: int) -> str:
     return f"{dt_ns / 1e6:.3f} ms"
-
-
-def hexb(data: bytes) -> str:
-    return data.hex()

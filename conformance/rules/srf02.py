@@ -270,7 +270,7 @@ def _address_change(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
             del step[key]
             valid = c.command in srf02.I2C_ADDRESSES8 if c.i2c else c.command in srf02.SERIAL_ADDRESSES
             taken = (c.command >> 1 if c.i2c else c.command) in (
-                _i2c_rangers(events, ctx) if c.i2c else set(_bus_addresses(events, ctx, c.port))
+                _i2c_rangers(events, ctx) if c.i2c else set(ctx.serial_addresses(c.port) or [])
             ) and (c.command >> 1 if c.i2c else c.command) != c.address
             if not valid:
                 want = "an even 0xE0..0xFE" if c.i2c else "0..15"

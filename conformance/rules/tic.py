@@ -180,10 +180,11 @@ def _ev(c: TicCmd, **more: Any) -> dict[str, Any]:
 def _packet_format(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     me = _packet_format
     busy: dict[str, Event] = {}
+    errors: dict[int, list[TicCmd]] = {}  # one finding per host write, listing its malformed packets
     for c in tic_commands(events, ctx):
         serial = is_tic_port(c.key)
         if c.cmd is None:
-            yield me.finding(c.ev, f"Tic packet {c.raw.hex()} on {c.key}: {c.why}", packet=c.raw.hex(), tic=c.key)
+            errors.setdefault(id(c.ev), []).append(c)
             continue
         if serial and T.COMMANDS[c.cmd][1] is T.Format.W32 and len(c.raw) >= 2 and c.raw[1] & 0x70:
             yield me.finding(
@@ -191,6 +192,15 @@ def _packet_format(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
                 f"{_cmd_name(c)}: top-bits byte 0x{c.raw[1]:02x} uses bits 4-6 (only bits 0-3 carry data)",
                 **_ev(c),
             )
+    for bad in errors.values():
+        first = bad[0]
+        what = "; ".join(f"{c.raw.hex()}: {c.why}" for c in bad)
+        yield me.finding(
+            first.ev,
+            f"malformed Tic packet(s) on {first.key}: {what}",
+            tic=first.key,
+            packets=[c.raw.hex() for c in bad],
+        )
     parsers: dict[str, T.SerialCommandParser] = {}
     for ev in events:
         if ev["kind"] == "serial" and ev.get("dir") == "host>dev" and is_tic_port(str(ev["port"])):
