@@ -1,6 +1,6 @@
 # zoo: expect=none
 # pyserial: open with the defaults, then set 2 stop bits before the first byte; range twice,
-# once with 0x51 + 0x5E after 120 ms and once with the send-back command 0x54.
+# once with 0x51 + 0x5E after 150 ms and once with the send-back command 0x54.
 import sys
 import time
 
@@ -11,7 +11,7 @@ port.baudrate = 9600
 port.stopbits = serial.STOPBITS_TWO
 port.timeout = 0.5
 port.write(bytes([0x00, 0x51]))
-time.sleep(0.12)
+time.sleep(0.15)
 port.write(bytes([0x00, 0x5E]))
 print("range", port.read(2).hex())
 port.write(bytes([0x00, 0x54]))

@@ -1,5 +1,5 @@
 # zoo: expect=srf02-busy-command
-# "Make sure": sends the ranging command twice, 20 ms apart, then waits 70 ms after the second.
+# "Make sure": sends the ranging command twice, 5 ms apart, then waits 70 ms after the second.
 import sys
 import time
 
@@ -7,7 +7,7 @@ import serial
 
 port = serial.Serial(sys.argv[1], 9600, stopbits=2, timeout=0.5)
 port.write(bytes([0, 0x51]))
-time.sleep(0.02)
+time.sleep(0.005)
 port.write(bytes([0, 0x51]))
 time.sleep(0.07)
 port.write(bytes([0, 0x5E]))

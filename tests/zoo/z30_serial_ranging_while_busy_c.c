@@ -1,5 +1,5 @@
 // zoo: expect=srf02-serial-wait
-// C termios at 9600 8N2, asks for the range after 30 ms ("the wall is close").
+// C termios at 9600 8N2, asks for the range after 5 ms ("the wall is close").
 #include <fcntl.h>
 #include <stdio.h>
 #include <termios.h>
@@ -18,7 +18,7 @@ int main(int argc, char **argv) {
     tcsetattr(fd, TCSANOW, &tio);
     unsigned char start[2] = {0x00, 0x51}, get[2] = {0x00, 0x5E}, reply[2] = {0, 0};
     write(fd, start, 2);
-    usleep(30000);
+    usleep(5000);
     write(fd, get, 2);
     read(fd, reply, 2);
     printf("%d cm\n", reply[0] << 8 | reply[1]);
