@@ -17,7 +17,7 @@ from protocol.trace import event_error
 
 HEX = st.binary(max_size=6).map(bytes.hex)
 PORTS = st.sampled_from(["srf02", "srf02_i2c", "tic", "i2c", "spi0.0", "world"])
-SRF02_ADDR = st.sampled_from([0x70, 0x71, 0x7F, 0x60, 14, 0])
+SRF02_ADDR = st.sampled_from([0x70, 0x71, 0x7F, 0x60, 14, 0])  # SRF02s, the CMPS03, the Tic, none
 
 
 def base(kind):
@@ -34,6 +34,7 @@ MSG = st.one_of(
 )
 EVENTS = st.one_of(
     with_fields("serial", dir=st.sampled_from(["host>dev", "dev>host"]), data=HEX),
+    with_fields("serial", dir=st.just("host>dev"), data=HEX, line=st.sampled_from(["9600 8N2", "9600 8N1", "x"])),
     with_fields(
         "line",
         baud=st.sampled_from([9600, 19200, 1]),
@@ -45,6 +46,15 @@ EVENTS = st.one_of(
     with_fields("line", why=st.just("host closed the port")),
     with_fields("i2c", addr=SRF02_ADDR, msgs=st.lists(MSG, min_size=1, max_size=3), ack=st.booleans()),
     with_fields("spi", tx=HEX, rx=HEX),
+    with_fields(
+        "spi",
+        tx=HEX,
+        rx=HEX,
+        speed_hz=st.sampled_from([1, 1_000_000, 3_000_000]),
+        byte_ns=st.integers(1, 10_000),
+        mode=st.integers(0, 3),
+    ),
+    with_fields("ignored", why=st.sampled_from(["address NAK while ranging", "x"]), data=HEX),
     with_fields("violation", dir=st.sampled_from(["host>dev", "dev>host", "x"]), why=st.text(max_size=5)),
     with_fields("fault", injected=st.booleans()),
     with_fields("truth", shaft_moving=st.booleans()),
@@ -52,11 +62,21 @@ EVENTS = st.one_of(
 )
 
 
+HEADERS = st.sampled_from(
+    [
+        None,
+        {"rig": {}},
+        {"rig": {"serial": {"srf02": {"addresses": [0, 3]}, "tic": {}}, "i2c": ["0x70", "0x0e", "0x60", "bad"]}},
+        {"rig": {"serial": "nonsense", "i2c": "nonsense"}},
+    ]
+)
+
+
 @settings(max_examples=examples(300))
-@given(st.lists(EVENTS, max_size=25))
-def test_every_rule_takes_every_valid_trace(events):
+@given(st.lists(EVENTS, max_size=25), HEADERS)
+def test_every_rule_takes_every_valid_trace(events, header):
     assert all(event_error(ev) is None for ev in events)
-    findings = check_trace(events)
+    findings = check_trace(events, header=header)
     assert all(f.rule in RULES for f in findings)
     assert [(f.t_ns, f.rule) for f in findings] == sorted((f.t_ns, f.rule) for f in findings)
 

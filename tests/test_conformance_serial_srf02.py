@@ -4,7 +4,11 @@ event format); thresholds from docs/devices, not from the code under test."""
 
 from __future__ import annotations
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from conformance.rules import check_trace
+from examples_budget import examples
 from trace_builder import MS, TraceBuilder
 
 RANGING_NS = 65 * MS  # docs/devices/srf02.md SRF02-TIMING-1
@@ -200,3 +204,35 @@ def test_reading_only_half_of_the_i2c_range_is_found():
     b = TraceBuilder().i2c(1 * MS, 0x70, ("w", "0051")).i2c(80 * MS, 0x70, ("w", "03"), ("r", "64"))
     b.i2c(90 * MS, 0x70, ("w", "0051"))
     assert hits(b, "reply-read-complete") == [90 * MS]
+
+
+# --- against a reference model written from the facts ---------------------------------------------
+
+RANGING_COMMANDS = [0x50, 0x51, 0x52, 0x53, 0x54, 0x55, 0x56, 0x57, 0x58, 0x59, 0x5A, 0x5B]  # SRF02-CMD-1..3
+STEPS = st.sampled_from([0, 1, 200_000, 10 * MS, RANGING_NS - 1, RANGING_NS, RANGING_NS + 1, 70 * MS])
+
+
+@settings(max_examples=examples(150))
+@given(
+    st.lists(
+        st.tuples(STEPS, st.sampled_from([0, 1]), st.sampled_from([*RANGING_COMMANDS, 0x5C, 0x5D, 0x5E])), max_size=12
+    )
+)
+def test_busy_and_wait_findings_follow_a_reference_ranger(frames):
+    """SRF02-TIMING-1 (65 ms), SRF02-DEC-9 (a burst is busy 200 us), SRF02-DEC-5 (a command during a
+    ranging is dropped and starts nothing): per address, which commands land in a busy window."""
+    b, t = TraceBuilder(), 0
+    busy_until: dict[int, int] = {}
+    want_busy, want_wait = [], []
+    for step, address, command in frames:
+        t += step
+        b.host(t, "srf02", bytes([address, command]).hex())
+        if t < busy_until.get(address, -1):
+            (want_wait if command == 0x5E else want_busy).append(t)
+        elif command in RANGING_COMMANDS:
+            busy_until[address] = t + RANGING_NS
+        elif command == 0x5C:
+            busy_until[address] = t + 200_000
+    header = {"rig": {"serial": {"srf02": {"addresses": [0, 1]}}}}
+    assert hits(b, "srf02-busy-command", header) == want_busy
+    assert hits(b, "srf02-serial-wait", header) == want_wait

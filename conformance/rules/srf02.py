@@ -24,7 +24,8 @@ SEQUENCE = srf02.CHANGE_ADDRESS_SEQUENCE  # SRF02-CMD-6: 0xA0, 0xAA, 0xA5, new a
 class Cmd:
     """A command the host sent one ranger. ``accepted``: the ranger was idle (a command sent
     during a ranging is ignored and starts nothing); ``started``: when the ranging in force
-    began (None: none yet); ``acked``: False for an I2C write the busy part did not ACK."""
+    began (None: none yet); ``since``: when the busy window this command fell into began (a
+    ranging's 65 ms or a burst's 200 us; None when the ranger was idle)."""
 
     t_ns: int
     port: str
@@ -33,7 +34,7 @@ class Cmd:
     i2c: bool
     accepted: bool
     started: int | None
-    acked: bool
+    since: int | None
     ev: Event
 
     @property
@@ -59,25 +60,26 @@ def commands(events: Sequence[Event]) -> Iterator[Cmd]:
     busy state at that moment."""
     started: dict[tuple[str, int], int] = {}
     busy_until: dict[tuple[str, int], int] = {}
+    busy_since: dict[tuple[str, int], int] = {}
     serial_by_event: dict[int, list[Any]] = {}
     for frame in srf02_frames(events):
         serial_by_event.setdefault(id(frame.ev), []).append(frame)
     for ev in events:
         t = int(ev["t_ns"])
-        items: list[tuple[str, int, int, bool, bool]] = []  # port, address, command, i2c, acked
+        items: list[tuple[str, int, int, bool]] = []  # port, address, command, i2c
         if id(ev) in serial_by_event:
-            items = [(f.port, f.address, f.command, False, True) for f in serial_by_event[id(ev)]]
+            items = [(f.port, f.address, f.command, False) for f in serial_by_event[id(ev)]]
         elif ev["kind"] == "i2c":
-            items = [(str(ev["port"]), a, d[1], True, True) for a, d in _i2c_command_writes(ev)]
-        for port, address, command, i2c, acked in items:
+            items = [(str(ev["port"]), a, d[1], True) for a, d in _i2c_command_writes(ev)]
+        for port, address, command, i2c in items:
             key = (port, address)
-            idle = t >= busy_until.get(key, -1)
-            accepted = idle and acked
+            accepted = t >= busy_until.get(key, -1)
+            since = None if accepted else busy_since[key]
             if accepted and command in srf02.RANGING:
-                started[key], busy_until[key] = t, t + RANGING_NS
+                started[key], busy_since[key], busy_until[key] = t, t, t + RANGING_NS
             elif accepted and command == srf02.BURST:
-                busy_until[key] = t + srf02.BURST_NS  # SRF02-DEC-9
-            yield Cmd(t, port, address, command, i2c, accepted, started.get(key), acked, ev)
+                busy_since[key], busy_until[key] = t, t + srf02.BURST_NS  # SRF02-DEC-9
+            yield Cmd(t, port, address, command, i2c, accepted, started.get(key), since, ev)
 
 
 def _cmd_evidence(c: Cmd) -> dict[str, Any]:
@@ -92,16 +94,13 @@ def _cmd_evidence(c: Cmd) -> dict[str, Any]:
 )
 def _busy_command(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     for c in commands(events):
-        if c.accepted or c.started is None:
-            continue
-        if not c.i2c and c.command == srf02.GET_RANGE:
-            continue  # srf02-serial-wait's case
-        if c.t_ns - c.started >= RANGING_NS:
-            continue  # refused for another reason (a NAK after the ranging): not a busy command
+        if c.since is None or (not c.i2c and c.command == srf02.GET_RANGE):
+            continue  # idle, or srf02-serial-wait's case
         yield _busy_command.finding(
             c.ev,
-            f"command 0x{c.command:02x} to {c.name} {ms(c.t_ns - c.started)} into its ranging: the part ignores it "
-            "and the 65 ms still count from the first command",
+            f"command 0x{c.command:02x} to {c.name} {ms(c.t_ns - c.since)} into its "
+            f"{'ranging' if c.since == c.started else 'burst'}: the part ignores it and its busy time still "
+            "counts from the first command",
             **_cmd_evidence(c),
         )
 
@@ -114,16 +113,16 @@ def _busy_command(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
 )
 def _serial_wait(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     for c in commands(events):
-        if c.i2c or c.command != srf02.GET_RANGE or c.started is None:
+        if c.i2c or c.command != srf02.GET_RANGE or c.since is None:
             continue
-        waited = c.t_ns - c.started
-        if waited < RANGING_NS:
-            yield _serial_wait.finding(
-                c.ev,
-                f"get range to address {c.address} only {ms(waited)} after ranging started",
-                waited_ns=waited,
-                **_cmd_evidence(c),
-            )
+        waited = c.t_ns - c.since
+        yield _serial_wait.finding(
+            c.ev,
+            f"get range to address {c.address} only {ms(waited)} after "
+            f"{'ranging started' if c.since == c.started else 'a burst'}: the ranger drops it",
+            waited_ns=waited,
+            **_cmd_evidence(c),
+        )
 
 
 def _bus_addresses(events: Sequence[Event], ctx: Context, port: str) -> list[int]:
