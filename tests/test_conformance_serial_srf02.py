@@ -135,6 +135,15 @@ def test_the_address_change_in_order_is_fine_and_each_break_is_found():
     assert hits(change("a0", "aa", "a5", "10"), "srf02-address-change") == [4 * MS]  # 16 is not an address
 
 
+def test_a_serial_address_change_to_an_address_two_rangers_share_is_found():
+    # SRF02-SER-3: each ranger at its own address; two factory-default rangers both take the change
+    shared = {"rig": {"serial": {"srf02": {"addresses": [0, 0, 1]}}}}
+    assert hits(change("a0", "aa", "a5", "03"), "srf02-address-change", shared) == [1 * MS]
+    alone = {"rig": {"serial": {"srf02": {"addresses": [0, 1]}}}}
+    assert hits(change("a0", "aa", "a5", "03"), "srf02-address-change", alone) == []
+    assert hits(change("a0", "aa", "a5", "01"), "srf02-address-change", alone) == [4 * MS]  # 1 is taken
+
+
 def test_an_i2c_address_change_needs_the_ranger_alone_on_the_bus():
     b = TraceBuilder()
     for i, step in enumerate(("a0", "aa", "a5", "f2")):

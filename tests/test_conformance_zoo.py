@@ -8,7 +8,7 @@ give no finding at all.
 Each program's first line says what it expects: ``zoo: expect=RULE [bench=NAME]`` (``none`` for
 a reference); ``bench=NAME`` runs it with tests/zoo/bench_NAME.toml. Programs get the same
 arguments: the SRF02 pty, the Tic pty, the I2C device node, the SPI device node. They run in
-parallel so the whole zoo stays within its time budget.
+parallel (WORKERS at a time, longest first) so the whole zoo stays within its time budget.
 """
 
 from __future__ import annotations
@@ -31,6 +31,8 @@ from protocol.trace import read_trace
 ZOO = Path(__file__).parent / "zoo"
 TAG = re.compile(r"zoo: expect=(?P<expect>[a-z0-9-]+)(?: bench=(?P<bench>[a-z0-9_]+))?")
 PROGRAM_TIMEOUT_S = 60
+WORKERS = 8  # the programs mostly wait (sleeps, 9600 baud, the 65 ms ranging): more than the cores
+LONGEST = ("z15_tic_timeout.py", "z17_sweep_cumulative.py", "z19_adns_slow_poll.py", "ref_tic_sweep.py")
 # the rules a program cannot break in exec's fixed world: the shaft's truth comes from world runs and
 # exec's floor does not move, so the mouse cannot overflow (test_conformance_rules covers both in-process)
 NOT_IN_EXEC = {"still-while-ranging", "adns-no-overflow"}
@@ -95,8 +97,8 @@ def run_one(prog: Program, build: Path) -> Program:
 def zoo(tmp_path_factory) -> dict[str, Program]:
     build_library()  # the shim every program runs under
     build = tmp_path_factory.mktemp("zoo")
-    progs = programs()
-    with ThreadPoolExecutor(max_workers=4) as pool:
+    progs = sorted(programs(), key=lambda p: p.name not in LONGEST)  # the longest start first
+    with ThreadPoolExecutor(max_workers=WORKERS) as pool:
         done = list(pool.map(lambda p: run_one(p, build), progs))
     return {p.name: p for p in done}
 

@@ -278,6 +278,15 @@ def _address_change(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
                 yield me.finding(c.ev, f"new address 0x{c.command:02x} is already another ranger's", **_cmd_evidence(c))
             continue
         if c.command == SEQUENCE[at]:
+            if at == 0 and not c.i2c:
+                sharing = (ctx.serial_addresses(c.port) or []).count(c.address)
+                if sharing > 1:
+                    yield me.finding(
+                        c.ev,
+                        f"address change to address {c.address}, which {sharing} rangers on this bus answer to: "
+                        "all of them would change; connect one at a time",
+                        **_cmd_evidence(c),
+                    )
             if at == 0 and c.i2c:
                 rangers = _i2c_rangers(events, ctx)
                 if len(rangers) > 1:

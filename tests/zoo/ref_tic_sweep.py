@@ -24,7 +24,7 @@ def position():
 tic.write(bytes([0x83]))
 tic.write(cmd32(0xE6, 50_000_000))
 tic.write(cmd32(0xEA, 5_000_000))
-for k in range(4):
+for k in range(3):
     target = round(k * 1600 / 12)
     tic.write(cmd32(0xE0, target))
     while position() != target:

@@ -25,7 +25,7 @@ tic.write(bytes([0x83]))
 tic.write(cmd32(0xE6, 50_000_000))  # max speed 5000 steps/s
 tic.write(cmd32(0xEA, 5_000_000))  # max accel 50000 steps/s^2
 target = 0
-for k in range(4):
+for k in range(3):
     tic.write(cmd32(0xE0, target))
     while position() != target:
         tic.write(bytes([0x8C]))

@@ -16,7 +16,7 @@ def read(reg):
     return spi.xfer2([0])[0]
 
 
-for _ in range(4):
+for _ in range(3):
     if read(0x02) & 0x80:
         print(read(0x03), read(0x04))
     time.sleep(0.2)
