@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from protocol import srf02
@@ -67,16 +67,12 @@ class TicState:
     zero: int = 0
     holding: bool = False  # a target was set and the motor should hold
     pending: TicCmd | None = None  # a target stored while not normal, obeyed once it is (TIC-DEC-2, TIC-ERR-6)
-    settings: dict[str, Any] = field(default_factory=dict)
 
     def moving(self, t: int) -> bool:
         return t < self.arrival
 
     def microsteps_per_turn(self) -> int:
         return FULL_STEPS_PER_TURN * T.STEP_MODES.get(self.step_mode, 8)
-
-
-Step = tuple[str, Any]  # ("cmd", TicCmd) | ("read", TicRead) | ("ping", srf02 Cmd)
 
 
 def timeline(events: Sequence[Event], ctx: Context) -> list[tuple[int, int, str, Any]]:
@@ -94,14 +90,21 @@ def timeline(events: Sequence[Event], ctx: Context) -> list[tuple[int, int, str,
     return items
 
 
+def lapse(state: TicState, t: int, timeout_ns: int = TIMEOUT_NS) -> None:
+    """The command timeout running out before ``t`` (TIC-ERR-2; TIC-DEC-1: at exactly last +
+    timeout it has): a soft error, which sets the safe-start violation (TIC-ERR-3) and makes the
+    motor decelerate to hold (TIC-ERR-4)."""
+    if state.last_keepalive is not None and t - state.last_keepalive >= timeout_ns:
+        state.lapsed_at = state.last_keepalive + timeout_ns
+        state.safe_start_exited = False
+        if state.moving(state.lapsed_at):
+            state.arrival = state.lapsed_at  # it stops about where it is
+
+
 def apply(state: TicState, c: TicCmd, timeout_ns: int = TIMEOUT_NS) -> None:
     """Advance one Tic's state by a well-formed command (TIC-ERR-2/3, TIC-DEC-1/2)."""
     t, cmd, value = c.t_ns, c.cmd, c.value
-    if state.last_keepalive is not None and t - state.last_keepalive >= timeout_ns:
-        state.lapsed_at = state.last_keepalive + timeout_ns
-        state.safe_start_exited = False  # a soft error sets the safe-start violation (TIC-ERR-3)
-        if state.moving(state.lapsed_at):
-            state.arrival = state.lapsed_at  # decelerate to hold (TIC-ERR-4): roughly where it is
+    lapse(state, t, timeout_ns)
     if cmd in T.KEEPALIVE_COMMANDS:
         state.last_keepalive = t
     if cmd == T.EXIT_SAFE_START:
@@ -230,12 +233,12 @@ def _safe_start(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
             continue
         st = states.setdefault(c.key, TicState())
         if c.cmd in TARGETS and not (c.cmd == T.SET_TARGET_VELOCITY and c.value == 0):
-            probe = TicState(**{**st.__dict__})
-            apply(probe, TicCmd(c.t_ns, c.key, T.GET_VARIABLE, None, b"", None, c.ev))  # the lapse check only
-            if not probe.safe_start_exited:
+            exited_before = st.safe_start_exited
+            lapse(st, c.t_ns)
+            if not st.safe_start_exited:
                 why = (
-                    f"the command timeout ran out at {ms(probe.lapsed_at)} and safe start was not exited again"
-                    if probe.lapsed_at is not None and st.safe_start_exited
+                    f"the command timeout ran out at {ms(st.lapsed_at)} and safe start was not exited again"
+                    if st.lapsed_at is not None and exited_before
                     else "safe start was never exited"
                 )
                 yield me.finding(c.ev, f"{_cmd_name(c)} on {c.key} while safe start holds the motor: {why}", **_ev(c))
