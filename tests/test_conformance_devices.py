@@ -8,8 +8,12 @@ import re
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conformance.rules import RULES, SEVERITIES, Finding, check_trace
+from conformance.rules.tic import move_time_ns
+from examples_budget import examples
 from trace_builder import MS, US, TraceBuilder, tic32
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -259,3 +263,32 @@ def test_injected_faults_are_information():
     b = TraceBuilder().note(1, "i2c", "fault", fault="nak", injected=True, target="cmps03", why="scheduled")
     (f,) = check_trace(b.events, ["no-injected-faults"])
     assert f.severity == "info"
+
+
+@settings(max_examples=examples(60))
+@given(
+    distance=st.integers(1, 20_000),
+    max_speed=st.integers(100_000, 100_000_000),
+    accel=st.integers(100, 10_000_000),
+    decel=st.one_of(st.just(0), st.integers(100, 10_000_000)),
+    start_speed=st.one_of(st.just(0), st.integers(0, 100_000_000)),
+)
+def test_the_wire_motion_model_ends_where_the_tic_model_ends(distance, max_speed, accel, decel, start_speed):
+    """Two implementations of docs/devices/tic.md TIC-DEC-4 (the rule's, from the wire; the
+    emulator's planner) agree to a microsecond on when a move from rest ends."""
+    from emulators.devices.tic import TicController
+
+    tic = TicController()
+    for cmd, value in ((0x83, None), (0xE6, max_speed), (0xEA, accel), (0xE9, decel), (0xE5, start_speed)):
+        tic.command(0, cmd, value)
+    tic.command(1000, 0xE0, distance)
+    assert abs(tic.profile().end_ns - (1000 + move_time_ns(distance, max_speed, start_speed, accel, decel))) < 1000
+
+
+def test_a_position_read_on_i2c_in_the_smbus_form_confirms_arrival():
+    # docs/devices/tic.md TIC-I2C-1 (4 bytes little-endian), TIC-I2C-2 (set-up, then a lone [cmd] and a read)
+    b = TraceBuilder().i2c(0, 14, ("w", "83")).i2c(1 * MS, 14, ("w", "e064000000"))  # target 100
+    b.i2c(200 * MS, 14, ("w", "a122")).i2c(201 * MS, 14, ("w", "a1"), ("r", "64000000"))
+    assert hits(b.host(300 * MS, "srf02", "0054"), "tic-still-while-ranging") == []
+    early = TraceBuilder().i2c(0, 14, ("w", "83")).i2c(1 * MS, 14, ("w", "e064000000"))
+    assert hits(early.host(300 * MS, "srf02", "0054"), "tic-still-while-ranging") == [300 * MS]

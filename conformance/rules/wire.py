@@ -235,10 +235,10 @@ def tic_variable_reads(events: Sequence[Event], ctx: Context) -> Iterator[TicRea
             for msg in ev.get("msgs", []):
                 data = bytes.fromhex(msg.get("data", "")) if "data" in msg else b""
                 if msg.get("op") == "w" and data:
-                    if data[0] in (tic.GET_VARIABLE, tic.GET_VARIABLE_AND_CLEAR_ERRORS) and len(data) >= 2:
+                    if data[0] in READ_VARIABLE and len(data) >= 2:
                         i2c_offset[key] = data[1]
-                    else:
-                        i2c_offset.pop(key, None)
+                    elif not (data[0] in READ_VARIABLE and key in i2c_offset):
+                        i2c_offset.pop(key, None)  # a lone [cmd] after a set-up is SMBus's read (TIC-I2C-2)
                 elif msg.get("op") == "r" and data and key in i2c_offset:
                     yield TicRead(int(ev["t_ns"]), key, i2c_offset.pop(key), data)
 
