@@ -214,6 +214,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.trace:
         args.parser.error("a trace file is needed (or --list)")
+    if args.junit and not Path(args.junit).resolve().parent.is_dir():
+        raise ValueError(f"{args.junit}: no such directory for the JUnit report")
     trace = _read(args.trace)
     selected = args.rules or list(RULES)
     findings = check_trace(trace.events, selected, header=trace.header)
