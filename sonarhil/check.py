@@ -22,7 +22,7 @@ from sonarhil.options import HelpFormatter
 DESCRIPTION = """\
 Check a recorded trace against the conformance rules: the timing, framing and protocol rules a
 driver must respect with these devices, each resting on device facts in docs/devices/ (the
-catalogue: docs/conformance.md). A trace comes from sonarhil run (out/run/trace.jsonl), sonarhil
+catalogue: docs/conformance.md). A trace comes from sonarhil run (out/arena-grid/trace.jsonl), sonarhil
 serve --trace or sonarhil exec --trace, or from a capture of real hardware in the same format
 (docs/trace.md).
 
@@ -36,7 +36,7 @@ out and always reported. Exit status: 1 when a finding is at or above --fail-on 
 
 EPILOG = """\
 examples:
-  sonarhil check out/run/trace.jsonl
+  sonarhil check out/arena-grid/trace.jsonl
   sonarhil check run.jsonl --rule srf02-i2c-wait --json
   sonarhil check run.jsonl --junit report.xml --fail-on warning
   sonarhil check --list                          the rules, one a line"""

@@ -107,7 +107,7 @@ def _busy_command(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
 
 @rule(
     "srf02-serial-wait",
-    "a serial SRF02 is not asked for its range (0x5E) until 65 ms after a ranging command",
+    "a serial SRF02 is not asked for its range until 65 ms after a ranging command (get range, 0x5E)",
     facts=("SRF02-TIMING-1", "SRF02-CMD-5", "SRF02-DEC-5"),
     fix="sleep at least 65 ms (70 ms to be safe) between the ranging command and 0x5E, or use 0x54 (send back)",
 )

@@ -6,7 +6,7 @@ import time
 from smbus2 import SMBus
 
 bus = SMBus(sys.argv[3])
-for _ in range(6):
+for _ in range(8):
     word = bus.read_i2c_block_data(0x60, 2, 2)
     print((word[0] << 8 | word[1]) / 10)
     time.sleep(0.005)

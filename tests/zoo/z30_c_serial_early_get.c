@@ -1,5 +1,5 @@
 // zoo: expect=srf02-serial-wait
-// C termios at 9600 8N2, asks for the range after 5 ms ("the wall is close").
+// C termios at 9600 8N2: the ranging and the get-range in one write() ("the wall is close").
 #include <fcntl.h>
 #include <stdio.h>
 #include <termios.h>
@@ -16,10 +16,8 @@ int main(int argc, char **argv) {
     tio.c_cc[VMIN] = 0;
     tio.c_cc[VTIME] = 5;
     tcsetattr(fd, TCSANOW, &tio);
-    unsigned char start[2] = {0x00, 0x51}, get[2] = {0x00, 0x5E}, reply[2] = {0, 0};
-    write(fd, start, 2);
-    usleep(5000);
-    write(fd, get, 2);
+    unsigned char both[4] = {0x00, 0x51, 0x00, 0x5E}, reply[2] = {0, 0};
+    write(fd, both, 4);
     read(fd, reply, 2);
     printf("%d cm\n", reply[0] << 8 | reply[1]);
     return 0;
