@@ -5,8 +5,9 @@ and then checked with every rule. Each must be caught by the rule meant for it; 
 programs (one or more per device, including pyserial open-then-set and an 8N1 reader) must
 give no finding at all.
 
-Each program's first line says what it expects: ``zoo: expect=RULE [bench=NAME]`` (``none`` for
-a reference); ``bench=NAME`` runs it with tests/zoo/bench_NAME.toml. Programs get the same
+Each program's first line says what it expects: ``zoo: expect=RULE [bench=NAME] [world=SCENARIO]``
+(``none`` for a reference); ``bench=NAME`` runs it with tests/zoo/bench_NAME.toml, ``world=`` in
+that scenario's moving world (``exec --scenario``: the robot drives, the Tic turns the sonar). Programs get the same
 arguments: the SRF02 pty, the Tic pty, the I2C device node, the SPI device node. They run in
 parallel (WORKERS at a time, longest first) so the whole zoo stays within its time budget.
 """
@@ -29,13 +30,17 @@ from emulators.ports.shim_server import build_library
 from protocol.trace import read_trace
 
 ZOO = Path(__file__).parent / "zoo"
-TAG = re.compile(r"zoo: expect=(?P<expect>[a-z0-9-]+)(?: bench=(?P<bench>[a-z0-9_]+))?")
+TAG = re.compile(
+    r"zoo: expect=(?P<expect>[a-z0-9-]+)(?: bench=(?P<bench>[a-z0-9_]+))?(?: world=(?P<world>[a-z0-9-]+))?"
+)
 PROGRAM_TIMEOUT_S = 60
 WORKERS = 8  # the programs mostly wait (sleeps, 9600 baud, the 65 ms ranging): more than the cores
-LONGEST = ("z15_tic_timeout.py", "z17_sweep_cumulative.py", "z19_adns_slow_poll.py", "ref_tic_sweep.py")
-# the rules a program cannot break in exec's fixed world: the shaft's truth comes from world runs and
-# exec's floor does not move, so the mouse cannot overflow (test_conformance_rules covers both in-process)
-NOT_IN_EXEC = {"still-while-ranging", "adns-no-overflow"}
+LONGEST = (
+    "z31_adns_overflow_in_a_moving_world.py",
+    "z15_tic_timeout.py",
+    "z17_sweep_cumulative.py",
+    "ref_tic_sweep.py",
+)
 
 
 @dataclass
@@ -43,6 +48,7 @@ class Program:
     path: Path
     expect: str
     bench: str | None
+    world: str | None = None
     findings: list[Finding] = field(default_factory=list)
     output: str = ""
     status: int | None = None
@@ -64,7 +70,7 @@ def programs() -> list[Program]:
             continue
         match = TAG.search(path.read_text(encoding="utf-8").splitlines()[0])
         assert match, f"{path.name}: the first line must be a 'zoo: expect=RULE' tag"
-        out.append(Program(path, match["expect"], match["bench"]))
+        out.append(Program(path, match["expect"], match["bench"], match["world"]))
     return out
 
 
@@ -83,6 +89,8 @@ def run_one(prog: Program, build: Path) -> Program:
     cmd = [sys.executable, "-m", "sonarhil", "exec", "--trace", str(trace)]
     if prog.bench:
         cmd += ["--bench", str(ZOO / f"bench_{prog.bench}.toml")]
+    if prog.world:
+        cmd += ["--scenario", prog.world]  # a moving world: the shaft turns the sonar, the floor moves
     cmd += ["--", *_command(prog, build), "{srf02_tty}", "{tic_tty}", "{i2c_dev}", "{spi_dev}"]
     env = {k: v for k, v in os.environ.items() if not k.startswith("SONARHIL_")}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=PROGRAM_TIMEOUT_S, env=env)
@@ -138,7 +146,7 @@ def test_the_zoo_covers_every_rule_and_every_device(zoo, capsys):
         )
     assert len(buggy) >= 20 and len(refs) >= 6
     assert {p.path.suffix for p in buggy} == {".py", ".c"}
-    assert set(RULES) - NOT_IN_EXEC <= {p.expect for p in buggy}, set(RULES) - {p.expect for p in buggy}
+    assert set(RULES) <= {p.expect for p in buggy}, set(RULES) - {p.expect for p in buggy}
     # a reference per device: the serial and I2C SRF02, the Tic on serial and I2C, the compass, the mouse
     text = " ".join(p.path.read_text() for p in refs)
     for needle in ("0x5E", "I2C_SLAVE, 0x70", "0xA1, 0x22", ".addr = 14", "0x60", "spi.mode = 3"):
