@@ -56,7 +56,7 @@ def test_hurries(sonarhil_rig):
     result.assert_outcomes(passed=1, failed=1)
     out = result.stdout.str()
     assert "test_hurries" in out and "srf02-serial-wait" in out and "at 10.000 ms on srf02" in out
-    assert "[error]" in out and "65 ms after a ranging command" in out  # severity and the rule's fact
+    assert "[error]" in out and "SRF02-TIMING-1" in out  # severity and the rule's fact (docs/devices/srf02.md)
     assert "sonarhil trace" in out and "test_hurries.rig.jsonl" in out
 
 
@@ -131,7 +131,8 @@ def test_default_line(sonarhil_rig):
 
 @pytest.mark.sonarhil
 def test_wrong_line(sonarhil_rig):
-    sonarhil_rig.serial("srf02", stopbits=1)
+    # settings are judged on the bytes sent at them (docs/conformance.md): send one
+    sonarhil_rig.serial("srf02", stopbits=1).write(bytes([0, 0x51]))
 
 def test_unknown_endpoint(sonarhil_rig):
     with pytest.raises(ValueError, match="no serial endpoint 'gps'"):
