@@ -107,7 +107,9 @@ def test_check_judges_an_imported_capture_at_the_65ms_boundary(tmp_path, capsys,
     assert cli.main(["trace", "import", str(vcd), "-o", str(imported), "--downsample", "100"]) == 0  # 100 ns samples
     capsys.readouterr()
     assert cli.main(["check", str(imported), "--rule", "srf02-serial-wait", "--json"]) == (1 if findings else 0)
-    assert len(capsys.readouterr().out.splitlines()) == findings
+    *found, summary = (json.loads(line) for line in capsys.readouterr().out.splitlines())
+    assert len(found) == findings and summary["summary"]["findings"] == findings
+    assert all(f["rule"] == "srf02-serial-wait" for f in found)
 
 
 def test_an_address_nack_becomes_a_nak_message():
