@@ -1,0 +1,206 @@
+"""The s51 simulator (ucsim 0.6.4, Debian's sdcc-ucsim) as a process with a command console.
+
+The console is s51's own (``-c -``: stdin/stdout pipes, made interactive so every answer
+ends with a NUL prompt, ``-P``). Not the TCP console (``-Z PORT``): ucsim binds it to
+0.0.0.0, every network listener of this project binds 127.0.0.1, and the pipe answers as
+fast (docs/firmware.md, "Lockstep"). Port pins are recorded by ucsim's VCD dumper (exact
+simulated times, no stop); UART input comes from a FIFO (``-S in=``).
+
+Facts of this ucsim measured on this machine (docs/firmware.md): ``step N`` counts
+instructions (a unit such as ``1ms`` is ignored); an event breakpoint (``break sfr w
+0x99``) stops a step after the writing instruction; every console exchange while the
+simulation is stopped takes about 100 ms of wall time, however short the command, so the
+runner batches commands (one exchange a lockstep turn) and stops only where it must.
+A keep-alive (a harmless command every millisecond, so s51 never idles) cut an exchange
+to about 5 ms, but s51 echoes console input as it reads it, interleaved with its answers,
+so answers could no longer be told apart reliably; it is not used (docs/firmware.md).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+S51 = "s51"
+_TOTAL = re.compile(r"Total time since last reset= [0-9.]+ sec \((\d+) clks\)")
+_SFR = re.compile(r"0x([0-9a-f]{2}) [A-Z0-9_]+:\s+0b[01]{8} 0x([0-9a-f]{2})")
+_TXBUF = re.compile(r"Transmitter TB8=(\d) irq=\d buf=0x([0-9a-f]{2})")
+
+
+class UcsimError(RuntimeError):
+    """s51 is missing, died, or answered what this runner cannot read."""
+
+
+def s51_path() -> str:
+    """The s51 binary, or a UcsimError saying how to get it."""
+    path = shutil.which(S51)
+    if path is None:
+        raise UcsimError("s51 (ucsim) not found: install Debian's sdcc-ucsim (apt-get install sdcc sdcc-ucsim)")
+    return path
+
+
+@dataclass
+class StepResult:
+    ticks: int  # oscillator periods simulated since reset
+    sbuf_write: bool  # the step stopped at a write to SBUF
+    tx_value: int | None  # the transmit buffer after the step
+    sfr: dict[int, int]  # the SFRs asked for
+
+
+class Ucsim:
+    """One s51 process running ``ihx`` at ``xtal_hz``; close() ends it."""
+
+    def __init__(self, ihx: str | os.PathLike[str], xtal_hz: int = 11_059_200) -> None:
+        exe = s51_path()
+        if not Path(ihx).is_file():
+            raise UcsimError(f"{ihx}: no such firmware image")
+        self.dir = Path(tempfile.mkdtemp(prefix="sonarhil-s51-"))
+        self.rx_fifo = self.dir / "rx.fifo"
+        os.mkfifo(self.rx_fifo)
+        self.vcd = self.dir / "pins.vcd"
+        # our end of the FIFO first, read-write, so s51's open does not block
+        self._rx = os.open(self.rx_fifo, os.O_RDWR | os.O_NONBLOCK)
+        self.proc = subprocess.Popen(
+            [exe, "-t", "51", "-X", str(xtal_hz), "-P", "-b", "-c", "-", "-S", f"in={self.rx_fifo},out=/dev/null"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            bufsize=0,
+        )
+        self._buf = b""
+        self.exchanges = 0
+        self._send(b"set console interactive on\n")
+        self.batch(
+            [
+                f'file "{Path(ihx).resolve()}"',
+                "break sfr w 0x99",
+                f'set hw vcd[0] output "{self.vcd}"',
+                "set hw vcd[0] add sfr[0x90]",
+                "set hw vcd[0] add sfr[0xb0]",
+                "set hw vcd[0] start",
+            ]
+        )
+        self._vcd_offset = 0
+        self._vcd_partial = b""
+        self._vcd_time_ps = 0
+        self._vcd_names: dict[str, str] = {}
+
+    # --- console -------------------------------------------------------------------------
+    def _send(self, data: bytes) -> None:
+        assert self.proc.stdin is not None
+        try:
+            self.proc.stdin.write(data)
+        except (BrokenPipeError, ValueError):
+            raise UcsimError(f"s51 exited ({self.proc.poll()})") from None
+
+    def _until_marker(self, marker: str) -> str:
+        """Everything s51 printed up to the line that is exactly ``marker`` (the answer to the
+        batch's last command, ``expression <marker>``). Echoed input may be interleaved with
+        it; callers search it with patterns the echo cannot match."""
+        assert self.proc.stdout is not None
+        pattern = re.compile(rb"(?:^|[\n\0])" + re.escape(marker.encode()) + rb"\n")
+        while True:
+            m = pattern.search(self._buf)
+            if m is not None and b"\0" in self._buf[m.end() :]:
+                out = self._buf[: m.start()]
+                self._buf = self._buf[m.end() :].partition(b"\0")[2]  # through the marker's prompt
+                return out.replace(b"\0", b"\n").decode("ascii", "replace")
+            data = os.read(self.proc.stdout.fileno(), 65536)
+            if not data:
+                raise UcsimError(f"s51 exited ({self.proc.poll()}): {self._buf[-200:]!r}")
+            self._buf += data
+
+    def _prompt(self) -> str:
+        """Wait for the NUL prompt that ends the answer to a single command."""
+        assert self.proc.stdout is not None
+        while b"\0" not in self._buf:
+            data = os.read(self.proc.stdout.fileno(), 65536)
+            if not data:
+                raise UcsimError(f"s51 exited ({self.proc.poll()}): {self._buf[-200:]!r}")
+            self._buf += data
+        self.exchanges += 1
+        head, _, self._buf = self._buf.partition(b"\0")
+        if b"User stopped" in head:
+            raise UcsimError("s51 step was interrupted by console input: the run would not be deterministic")
+        return head.decode("ascii", "replace")
+
+    def batch(self, commands: list[str]) -> str:
+        """Send the commands at once and return what s51 printed for them."""
+        self.exchanges += 1
+        marker = str(1_000_000 + self.exchanges)
+        self._send("".join(c + "\n" for c in [*commands, f"expression {marker}"]).encode("ascii"))
+        return self._until_marker(marker)
+
+    def step(self, instructions: int, sfrs: tuple[int, ...]) -> StepResult:
+        """Run up to ``instructions`` (stopping at a write to SBUF), then read the clock, the
+        UART and the SFRs: ``ticks`` is the total since reset (``state``), a write to SBUF
+        is the breakpoint's stop message in the step's own answer."""
+        sfr_cmd = "get sfr " + " ".join(f"0x{a:02x}" for a in sfrs)
+        # the step alone: input that arrives while it runs stops it early ("User stopped"),
+        # at a point that depends on the host's timing, so the queries wait for its prompt
+        self._send(f"step {max(1, int(instructions))}\n".encode("ascii"))
+        head = self._prompt()
+        text = self.batch(["info hw uart", sfr_cmd, "state"])
+        if "User stopped" in text:
+            raise UcsimError("s51 step was interrupted by console input: the run would not be deterministic")
+        totals = _TOTAL.findall(text)
+        tx = _TXBUF.findall(text)
+        if not totals or not tx:
+            Path(self.dir.parent / "sonarhil-s51-last-answer.txt").write_text(text)
+            raise UcsimError(f"s51 answer not understood: {text[-300:]!r}")
+        values = {int(a, 16): int(v, 16) for a, v in _SFR.findall(text)}
+        missing = [a for a in sfrs if a not in values]
+        if missing:
+            raise UcsimError(f"s51 did not report SFR(s) {missing}: {text[-300:]!r}")
+        wrote = "Event `write' at sfr[0x99]" in head
+        return StepResult(int(totals[-1]), wrote, int(tx[-1][1], 16), values)
+
+    def receive(self, data: bytes) -> None:
+        """Bytes for the UART's receiver: s51 takes them at its next receive opportunity."""
+        os.write(self._rx, data)
+
+    # --- pins ----------------------------------------------------------------------------
+    def pin_changes(self) -> list[tuple[int, str, int]]:
+        """(t_ps, "P1"|"P3", value) recorded since the last call."""
+        try:
+            with open(self.vcd, "rb") as f:
+                f.seek(self._vcd_offset)
+                data = f.read()
+        except FileNotFoundError:
+            return []
+        self._vcd_offset += len(data)
+        lines = (self._vcd_partial + data).split(b"\n")
+        self._vcd_partial = lines.pop()
+        out: list[tuple[int, str, int]] = []
+        for raw in lines:
+            line = raw.decode("ascii", "replace").strip()
+            if line.startswith("$var"):
+                parts = line.split()  # $var wire 8 ! P1 $end
+                self._vcd_names[parts[3]] = parts[4]
+            elif line.startswith("#"):
+                self._vcd_time_ps = int(line[1:])
+            elif line.startswith("b") and " " in line:
+                bits, ident = line[1:].split(" ", 1)
+                name = self._vcd_names.get(ident)
+                if name is not None and set(bits) <= {"0", "1"}:
+                    out.append((self._vcd_time_ps, name, int(bits, 2)))
+        return out
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self._send(b"kill\n")
+                self.proc.wait(timeout=2)
+            except (UcsimError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        for stream in (self.proc.stdin, self.proc.stdout):
+            if stream is not None:
+                stream.close()
+        os.close(self._rx)
+        shutil.rmtree(self.dir, ignore_errors=True)
