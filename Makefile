@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install run test bench lint fix mutate clean
+.PHONY: install run test bench lint fix mutate clean firmware
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,7 +19,13 @@ run: install
 	$(BIN)/sonarhil run --out out/run
 
 test: install
+	@if command -v sdcc >/dev/null; then $(MAKE) firmware; else echo "sdcc not installed: tests/test_firmware.py will fail (apt-get install sdcc sdcc-ucsim)"; fi
 	$(BIN)/python -m pytest
+
+# The robot's 8051 firmware and its buggy variants (docs/firmware.md); needs sdcc.
+firmware:
+	@command -v sdcc >/dev/null || { echo "sdcc not installed: apt-get install sdcc sdcc-ucsim"; exit 2; }
+	$(MAKE) -C firmware
 
 # Static checks (docs/DEVELOPING.md, "Tooling"). The shim is rebuilt (-B) so its warnings are
 # seen on every run, and with -Werror.

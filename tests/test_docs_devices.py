@@ -11,8 +11,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 DEVICES = ROOT / "docs" / "devices"
-PAGES = ("srf02.md", "tic.md", "cmps03.md", "adns3080.md", "uart.md")
-FACT_ID = re.compile(r"\b(?:SRF02|TIC|CMPS03|ADNS|UART)-[A-Z][A-Z0-9]*-\d+\b")
+PAGES = ("srf02.md", "tic.md", "cmps03.md", "adns3080.md", "uart.md", "stepper.md")
+FACT_ID = re.compile(r"\b(?:SRF02|TIC|CMPS03|ADNS|UART|STEP)-[A-Z][A-Z0-9]*-\d+\b")
 CITING_DIRS = ("tests", "emulators", "protocol", "mapper", "conformance", "sonarhil", "docs")
 SUFFIXES = {".py", ".md", ".toml", ".c", ".h", ".txt", ".json", ".cfg", ".ini", ".yml", ".yaml"}
 # Built from pieces so that this file does not match itself.
@@ -50,7 +50,14 @@ def repo_files() -> list[Path]:
 
 
 def test_every_page_has_facts_with_ids_of_its_part():
-    part = {"srf02.md": "SRF02", "tic.md": "TIC", "cmps03.md": "CMPS03", "adns3080.md": "ADNS", "uart.md": "UART"}
+    part = {
+        "srf02.md": "SRF02",
+        "tic.md": "TIC",
+        "cmps03.md": "CMPS03",
+        "adns3080.md": "ADNS",
+        "uart.md": "UART",
+        "stepper.md": "STEP",
+    }
     for page in PAGES:
         rows = fact_rows(DEVICES / page)
         assert len(rows) >= 10, f"{page}: only {len(rows)} fact rows found"

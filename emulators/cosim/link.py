@@ -56,7 +56,12 @@ class LinkDevice:
         for item in self._rx.decode(t_ns):
             data = bytes([item.value])
             if self.trace is not None:
-                fields: dict[str, Any] = {"dir": "host>dev", "data": data, "line": LINK_LINE.describe(), "src": "firmware"}
+                fields: dict[str, Any] = {
+                    "dir": "host>dev",
+                    "data": data,
+                    "line": LINK_LINE.describe(),
+                    "src": "firmware",
+                }
                 if not item.ok:
                     fields["why"] = "framing error on the link"
                 self.trace.emit(item.t_ns, "link", "serial", **fields)

@@ -144,7 +144,8 @@ class FirmwareCosim:
         self.now_ns = self.ticks * NS_PER_S // self.xtal_hz
         self._pins()
         if result.sbuf_write and result.tx_value is not None:
-            self.clock.call_at(self.now_ns, lambda v=result.tx_value, s=result.sfr, t=self.now_ns: self._tx(t, v, s))
+            t_tx, value, sfr = self.now_ns, result.tx_value, result.sfr
+            self.clock.call_at(t_tx, lambda: self._tx(t_tx, value, sfr))
         self.link.poll(self.now_ns)
         self.stats.wall_s += time.perf_counter() - wall0
         self.clock.call_at(max(self.now_ns, now + 1), self._turn)

@@ -67,7 +67,7 @@ class PhaseStepper:
         self.position = 0  # half steps, counter-clockwise positive
         self._last_follow_ns: int | None = None
         self._times: list[int] = [0]  # start of each motion segment
-        self._segments: list[tuple[int, int, int]] = [(0, 0, 0)]  # (t0, from, to) half steps
+        self._segments: list[tuple[int, float, int]] = [(0, 0.0, 0)]  # (t0, from, to) half steps
         self.changes: list[PhaseChange] = []
         self._notes: list[Note] = []
 
@@ -90,7 +90,8 @@ class PhaseStepper:
             elif delta == 4:
                 why = "stall: the field jumped half an electrical cycle"
             elif self._last_follow_ns is not None and t_ns - self._last_follow_ns < self.spec.min_interval_ns:
-                why = f"missed: {t_ns - self._last_follow_ns} ns after the last step, pull-in needs {self.spec.min_interval_ns}"
+                gap = t_ns - self._last_follow_ns
+                why = f"missed: {gap} ns after the last step, pull-in needs {self.spec.min_interval_ns}"
             else:
                 moved, why = signed, "step"
                 self._last_follow_ns = t_ns
