@@ -52,18 +52,11 @@ def test_reference_sweep_is_clean_and_reports_what_the_srf02_measured(images, tm
     assert ranges == [p["reading"] if p["echo"] else 0 for p in pings]
 
 
-def _boot_trace(ihx: Path, path: Path) -> bytes:
-    with FirmwareSession(ihx, load_scenario("paper-fig3"), trace_path=path) as s:
-        s.boot()
-    return path.read_bytes()
-
-
-def test_same_firmware_same_trace_bytes_until_its_first_input(images, tmp_path):
-    """Determinism up to the first byte s51 receives: the boot (phases, link byte 'B') is byte
-    identical. After a received byte it is not yet (docs/firmware.md, "Known gaps")."""
-    a = _boot_trace(images / "sonar.ihx", tmp_path / "a.jsonl")
-    b = _boot_trace(images / "sonar.ihx", tmp_path / "b.jsonl")
-    assert a == b and b'"data":"42"' in a
+def test_same_firmware_same_trace_bytes(images, tmp_path):
+    """Determinism: two runs (boot, the sweep command, its first reading) give identical traces."""
+    a = _run(images / "sonar.ihx", 300_000_000, tmp_path, "a")[2]
+    b = _run(images / "sonar.ihx", 300_000_000, tmp_path, "b")[2]
+    assert a == b and b'"data":"00f5"' in a  # the SRF02's first reply is in it
 
 
 @pytest.mark.parametrize(

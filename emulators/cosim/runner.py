@@ -30,6 +30,7 @@ from typing import Any
 from emulators.clock import NS_PER_S, VirtualClock
 from emulators.cosim.link import LinkDevice
 from emulators.cosim.ucsim import Ucsim
+from emulators.buses.serial_line import SRF02_LINE
 from emulators.devices.stepper_phases import COILS, PhaseStepper
 from emulators.ports.serial_port import SerialEndpoint
 from emulators.trace import Trace
@@ -97,6 +98,7 @@ class FirmwareCosim:
         self.now_ns = 0
         self._cpi = 24.0  # oscillator ticks per instruction, learnt as it runs
         self._pending_rx: list[tuple[int, bytes]] = []
+        self._rx_free_ns = 0  # when s51's receiver has finished the last byte it was given
         self._line: LineConfig | None = None
         self._p1 = 0xFF
         self.stats = CosimStats()
@@ -109,18 +111,26 @@ class FirmwareCosim:
         self._pending_rx.append((t_ns, data))
 
     def _deliver_rx(self) -> None:
-        due = [(t, d) for t, d in self._pending_rx if t <= self.now_ns]
-        self._pending_rx = [(t, d) for t, d in self._pending_rx if t > self.now_ns]
-        for t, data in due:
-            self.stats.rx_late_ns.append(self.now_ns - t)
-            self.sim.receive(data)
+        """Hand s51 the bytes that are due, one at a time: s51's receiver takes a byte from its
+        input only while it is idle, and one offered during its previous frame is not always
+        taken at a simulated instant, so the next waits until that frame is over."""
+        if not self._pending_rx or self._pending_rx[0][0] > self.now_ns or self.now_ns < self._rx_free_ns:
+            return
+        t, data = self._pending_rx[0]
+        self._pending_rx[0] = (t, data[1:])
+        if not data[1:]:
+            self._pending_rx.pop(0)
+        self.stats.rx_late_ns.append(self.now_ns - t)
+        self.sim.receive(data[:1])
+        frame = (self._line or SRF02_LINE).byte_ns
+        self._rx_free_ns = self.now_ns + frame + frame // 8
 
     def _horizon(self, t_ns: int) -> int:
         cands = [t_ns + self.quantum_ns]
         for d in (self.rxd.line.next_deadline(), self.rxd.model.next_deadline(), self.link.next_deadline()):
             if d is not None and d > self.now_ns:
                 cands.append(d)
-        cands += [t for t, _ in self._pending_rx]
+        cands += [max(t, self._rx_free_ns) for t, _ in self._pending_rx]
         return min(cands)
 
     # --- the lockstep turn ---------------------------------------------------------------

@@ -23,10 +23,13 @@ import re
 import shutil
 import subprocess
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 S51 = "s51"
+RX_SETTLE_S = 0.15  # longer than s51's ~100 ms idle loop
+_STEPPED = re.compile(r"\(109\) stepped (\d+) ticks")
 _TOTAL = re.compile(r"Total time since last reset= [0-9.]+ sec \((\d+) clks\)")
 _SFR = re.compile(r"0x([0-9a-f]{2}) [A-Z0-9_]+:\s+0b[01]{8} 0x([0-9a-f]{2})")
 _TXBUF = re.compile(r"Transmitter TB8=(\d) irq=\d buf=0x([0-9a-f]{2})")
@@ -74,6 +77,7 @@ class Ucsim:
         )
         self._buf = b""
         self.exchanges = 0
+        self.ticks = 0  # oscillator periods simulated since reset
         self._send(b"set console interactive on\n")
         self.batch(
             [
@@ -137,32 +141,40 @@ class Ucsim:
         return self._until_marker(marker)
 
     def step(self, instructions: int, sfrs: tuple[int, ...]) -> StepResult:
-        """Run up to ``instructions`` (stopping at a write to SBUF), then read the clock, the
-        UART and the SFRs: ``ticks`` is the total since reset (``state``), a write to SBUF
-        is the breakpoint's stop message in the step's own answer."""
-        sfr_cmd = "get sfr " + " ".join(f"0x{a:02x}" for a in sfrs)
-        # the step alone: input that arrives while it runs stops it early ("User stopped"),
-        # at a point that depends on the host's timing, so the queries wait for its prompt
+        """Run up to ``instructions``, stopping at a write to SBUF.
+
+        The step is sent alone: input that arrives while it runs stops it early ("User
+        stopped") at a point that depends on the host's timing. A step that ran its count
+        says so ("stepped N ticks"); only one that stopped at the breakpoint costs a second
+        exchange, for the clock (``state``), the transmit buffer and the SFRs."""
         self._send(f"step {max(1, int(instructions))}\n".encode("ascii"))
         head = self._prompt()
+        counted = _STEPPED.findall(head)
+        if "Event `write' at sfr[0x99]" not in head and counted:
+            self.ticks += int(counted[-1])
+            return StepResult(self.ticks, False, None, {})
+        sfr_cmd = "get sfr " + " ".join(f"0x{a:02x}" for a in sfrs)
         text = self.batch(["info hw uart", sfr_cmd, "state"])
-        if "User stopped" in text:
-            raise UcsimError("s51 step was interrupted by console input: the run would not be deterministic")
         totals = _TOTAL.findall(text)
         tx = _TXBUF.findall(text)
-        if not totals or not tx:
-            Path(self.dir.parent / "sonarhil-s51-last-answer.txt").write_text(text)
-            raise UcsimError(f"s51 answer not understood: {text[-300:]!r}")
         values = {int(a, 16): int(v, 16) for a, v in _SFR.findall(text)}
         missing = [a for a in sfrs if a not in values]
-        if missing:
-            raise UcsimError(f"s51 did not report SFR(s) {missing}: {text[-300:]!r}")
+        if not totals or not tx or missing:
+            raise UcsimError(f"s51 answer not understood (SFRs missing: {missing}): {text[-300:]!r}")
+        self.ticks = int(totals[-1])
         wrote = "Event `write' at sfr[0x99]" in head
-        return StepResult(int(totals[-1]), wrote, int(tx[-1][1], 16), values)
+        return StepResult(self.ticks, wrote, int(tx[-1][1], 16), values)
 
     def receive(self, data: bytes) -> None:
-        """Bytes for the UART's receiver: s51 takes them at its next receive opportunity."""
+        """Bytes for the UART's receiver, before the next step.
+
+        s51 reads its UART input file in its idle command loop (about every 100 ms of wall
+        time), not at a simulated instant: waiting RX_SETTLE_S with the simulation stopped,
+        then one exchange, lets that loop take the byte first, so the next step starts with
+        it whatever the host's timing (docs/firmware.md, "Lockstep")."""
         os.write(self._rx, data)
+        time.sleep(RX_SETTLE_S)
+        self.batch([])
 
     # --- pins ----------------------------------------------------------------------------
     def pin_changes(self) -> list[tuple[int, str, int]]:
