@@ -11,8 +11,9 @@
  * RXD with the SRF02's Tx, as the SRF02's Tx is high impedance between replies
  * (SRF02-SER-3).
  *
- * Report frame: 'R', sweep number, 12 x (range high, range low) in cm, in index order
- * (position k at k * 30 degrees), then the sum of all previous bytes modulo 256.
+ * Report frame (protocol/robot_link.py): 'R', sweep number, 12 x (range high, range low)
+ * in cm, in index order (position k at k * 30 degrees), the SRF02's auto-tune minimum
+ * (high, low; SRF02-TUNE-2), then the sum of all previous bytes modulo 256.
  * At reset the firmware sends 'B' (booted). Odd sweeps run 11..0 so the cable never winds
  * a whole turn.
  *
@@ -27,6 +28,7 @@
 #define SRF02_ADDRESS 0x00
 #define CMD_RANGE_CM 0x51
 #define CMD_GET_RANGE 0x5E
+#define CMD_GET_MINIMUM 0x5F
 #define POSITIONS 12
 #define HALF_STEPS_PER_POSITION 8 /* 96 half steps a turn: 30 degrees (STEP-MOTOR-1) */
 #define STEP_MS 10                /* 100 half steps/s, under the pull-in rate (STEP-DEC-2) */
@@ -141,9 +143,22 @@ static void link_send(unsigned char b)
     TR0 = 0;
 }
 
-static unsigned int srf02_range(signed char next_dir)
+/* Two reply bytes, high first, after a get command; 0 when the ranger does not answer. */
+static unsigned int srf02_get(unsigned char command)
 {
     int hi, lo;
+    RI = 0;
+    uart_send(SRF02_ADDRESS);
+    uart_send(command);
+    hi = uart_recv(REPLY_TIMEOUT_MS);
+    lo = hi < 0 ? -1 : uart_recv(REPLY_TIMEOUT_MS);
+    if (lo < 0)
+        return 0;
+    return ((unsigned int)hi << 8) | (unsigned int)lo;
+}
+
+static unsigned int srf02_range(signed char next_dir)
+{
     (void)next_dir;
     uart_send(SRF02_ADDRESS);
     uart_send(CMD_RANGE_CM);
@@ -154,19 +169,13 @@ static unsigned int srf02_range(signed char next_dir)
 #else
     delay_ms(RANGE_WAIT_MS);
 #endif
-    RI = 0;
-    uart_send(SRF02_ADDRESS);
-    uart_send(CMD_GET_RANGE);
-    hi = uart_recv(REPLY_TIMEOUT_MS);
-    lo = hi < 0 ? -1 : uart_recv(REPLY_TIMEOUT_MS);
-    if (lo < 0)
-        return 0;
-    return ((unsigned int)hi << 8) | (unsigned int)lo;
+    return srf02_get(CMD_GET_RANGE);
 }
 
 static void sweep(void)
 {
     unsigned char k, n, sum;
+    unsigned int minimum;
     signed char dir = (sweeps & 1) ? -1 : 1;
     k = (sweeps & 1) ? POSITIONS - 1 : 0;
     for (n = 0; n < POSITIONS; n++) {
@@ -179,6 +188,7 @@ static void sweep(void)
 #endif
         k += dir;
     }
+    minimum = srf02_get(CMD_GET_MINIMUM); /* in cm: the last ranging was in cm */
     link_send('R');
     link_send(sweeps);
     sum = 'R' + sweeps;
@@ -187,6 +197,9 @@ static void sweep(void)
         link_send(ranges[k] & 0xFF);
         sum += (ranges[k] >> 8) + (ranges[k] & 0xFF);
     }
+    link_send(minimum >> 8);
+    link_send(minimum & 0xFF);
+    sum += (minimum >> 8) + (minimum & 0xFF);
     link_send(sum);
     sweeps++;
 }

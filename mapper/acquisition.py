@@ -104,18 +104,23 @@ class Acquisition:
         mouse: Any,
         clock: HostClock,
         config: AcquisitionConfig = AcquisitionConfig(),
+        sweeper: Any = None,
     ) -> None:
         self.ranger, self.axis, self.compass, self.mouse = ranger, axis, compass, mouse
+        # the robot sweeps by itself (firmware in the loop, docs/firmware.md): ``sweeper.sweep()``
+        # returns a protocol.robot_link.Report; then there is no ranger or axis here
+        self.sweeper = sweeper
         self.clock = clock
         self.config = config
         self._stops = 0
 
     def setup(self) -> None:
         """Power the stepper, check the mouse sensor and set its resolution."""
-        self.axis.start()  # energize, exit safe start, zero the shaft where it stands
-        if self.config.stepper_max_speed is not None:
+        if self.axis is not None:
+            self.axis.start()  # energize, exit safe start, zero the shaft where it stands
+        if self.axis is not None and self.config.stepper_max_speed is not None:
             self.axis.driver.set_max_speed(self.config.stepper_max_speed)
-        if self.config.stepper_max_accel is not None:
+        if self.axis is not None and self.config.stepper_max_accel is not None:
             self.axis.driver.set_max_accel(self.config.stepper_max_accel)
             self.axis.driver.set_max_decel(self.config.stepper_max_accel)
         self.mouse.check_product()
@@ -123,6 +128,8 @@ class Acquisition:
         self.mouse.read_motion()  # drop whatever accumulated before we started
 
     def sweep(self) -> StopData:
+        if self.sweeper is not None:
+            return self._robot_sweep()
         cfg = self.config
         t0 = self.clock.now_ns()
         min_cm = float(self.ranger.minimum_cm())
@@ -140,11 +147,22 @@ class Acquisition:
         for k in range(cfg.readings):  # stored in index order whichever way the shaft went
             raw.append(by_index[k][0])
             shaft.append(by_index[k][1])
+        return self._stop_data(t0, raw, shaft, min_cm)
+
+    def _robot_sweep(self) -> StopData:
+        """The robot's own sweep: its report's ranges at k * 360 / readings degrees."""
+        t0 = self.clock.now_ns()
+        report = self.sweeper.sweep()
+        n = len(report.ranges_cm)
+        return self._stop_data(t0, list(report.ranges_cm), [k * 360.0 / n for k in range(n)], report.minimum_cm)
+
+    def _stop_data(self, t0: int, raw: list[int], shaft: list[float], min_cm: float) -> StopData:
+        cfg = self.config
         bearing = float(self.compass.bearing_deg())
         sweep = Sweep(
             tuple(float(r) for r in raw),
             tuple(cfg.sonar_zero_deg + a for a in shaft),
-            min_cm=min(min_cm, cfg.max_cm - 1),
+            min_cm=min(float(min_cm), cfg.max_cm - 1),
             max_cm=cfg.max_cm,
             sensor_x_cm=cfg.sonar_x_cm,
             sensor_y_cm=cfg.sonar_y_cm,
@@ -207,7 +225,7 @@ class Acquisition:
             if now >= next_compass:
                 data.compass.append((now, float(self.compass.bearing_deg())))
                 next_compass += cfg.compass_poll_ns
-            if now >= next_alive:
+            if now >= next_alive and self.axis is not None:
                 self.axis.keepalive()
                 next_alive += cfg.keepalive_ns
             if now > end + tail_ns:

@@ -27,6 +27,7 @@ from mapper.acquisition import Acquisition, AcquisitionConfig, MoveData, StopDat
 from mapper.clock import HostClock
 from mapper.drivers.adns3080 import ADNS3080Driver
 from mapper.drivers.cmps03 import CMPS03Driver
+from mapper.drivers.robot_link import RobotLinkDriver
 from mapper.drivers.srf02 import SRF02SerialDriver
 from mapper.drivers.tic import StepperAxis, TicSerialDriver
 from mapper.localization import DeadReckoning, MouseMount
@@ -71,7 +72,9 @@ class Observer(Protocol):
 
 class HostPorts(Protocol):
     """The ports a program opens: ``srf02`` and ``tic`` pyserial-like serial ports, ``smbus``
-    an smbus2-like bus (the CMPS03 at 0x60), ``spi`` a spidev-like device (the ADNS-3080)."""
+    an smbus2-like bus (the CMPS03 at 0x60), ``spi`` a spidev-like device (the ADNS-3080).
+    Optional ``robot``: the link to a robot that sweeps by itself (its firmware's reports,
+    mapper/drivers/robot_link.py); then ``srf02`` and ``tic`` are not used."""
 
     srf02: Any
     tic: Any
@@ -160,11 +163,15 @@ def run_mission(
     """The tour (see the module docstring). ``progress(done, total)`` is called with 0
     before the setup and after each stop."""
     cfg = config.acquisition
-    ranger = SRF02SerialDriver(ports.srf02, clock, address=0)
-    axis = StepperAxis(TicSerialDriver(ports.tic, clock, 14), clock, cfg.microsteps_per_rev)
     compass = CMPS03Driver(ports.smbus, clock)
     mouse = ADNS3080Driver(ports.spi, clock)
-    acq = Acquisition(ranger, axis, compass, mouse, clock, cfg)
+    robot = getattr(ports, "robot", None)  # firmware in the loop: the robot sweeps itself
+    if robot is not None:
+        acq = Acquisition(None, None, compass, mouse, clock, cfg, sweeper=RobotLinkDriver(robot))
+    else:
+        ranger = SRF02SerialDriver(ports.srf02, clock, address=0)
+        axis = StepperAxis(TicSerialDriver(ports.tic, clock, 14), clock, cfg.microsteps_per_rev)
+        acq = Acquisition(ranger, axis, compass, mouse, clock, cfg)
     dr = DeadReckoning(config.mouse)
     builder = make_builder(config.method, config.canvas)
     n = operator.stops if config.max_stops is None else min(config.max_stops, operator.stops)

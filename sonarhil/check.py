@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+import conformance.rules_firmware  # noqa: F401  (registers stepper-phase-sequence, docs/firmware.md)
 from conformance.rules import RULES, check_trace
 from protocol.trace import TraceFile, TraceFormatError, read_trace
 from sonarhil.options import HelpFormatter

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from emulators.clock import NS_PER_S
+from emulators.cosim.session import firmware_mission
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import load_scenario
 from mapper.evaluation import MissionTruth, evaluate_mission, write_outputs
@@ -163,6 +164,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--realtime", action="store_true", help="run on the wall clock, the serial devices on real ptys"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--firmware",
+        metavar="FILE.ihx",
+        default=None,
+        help="the robot's 8051 firmware under s51 sweeps; the base station maps its reports (docs/firmware.md)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -182,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
     outdir = _prepare_out(args.out)
     wall0 = time.perf_counter()
     header = {"command": "run", "scenario": scenario.name, "method": args.method, "realtime": args.realtime}
-    with MissionSession(
+    session_cls = MissionSession if args.firmware is None else firmware_mission(args.firmware)
+    with session_cls(
         scenario, seed=args.seed, realtime=args.realtime, trace_path=outdir / "trace.jsonl", header=header
     ) as session:
         progress = None if args.no_progress else _Progress(scenario.name, session.clock)

@@ -4,6 +4,7 @@ Needs sdcc and s51 (Debian's sdcc, sdcc-ucsim; .ci/run installs them): without t
 tests fail with that message, they are not skipped.
 """
 
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -12,6 +13,8 @@ import pytest
 
 import conformance.rules_firmware  # noqa: F401  (registers stepper-phase-sequence)
 from conformance.rules import check_trace
+from protocol.trace import read_trace
+from sonarhil import cli
 from emulators.cosim.session import FirmwareSession
 from emulators.world.scenario import load_scenario
 
@@ -33,7 +36,7 @@ def _run(ihx: Path, until_ns: int | None, tmp_path: Path, name: str):
         s.boot()
         ranges = None
         if until_ns is None:
-            ranges = s.sweep()
+            ranges = list(s.sweep().ranges_cm)
         else:
             s.link.write(b"S")
             s.clock.advance_to(s.clock.now_ns() + until_ns)
@@ -41,21 +44,32 @@ def _run(ihx: Path, until_ns: int | None, tmp_path: Path, name: str):
     return ranges, events, trace.read_bytes()
 
 
-def test_reference_sweep_is_clean_and_reports_what_the_srf02_measured(images, tmp_path):
-    """The whole sweep: a clean verdict, and the 12 ranges on the link are the SRF02's readings
-    (truth events, docs/devices/srf02.md SRF02-SER-2) at 0, 30, ..., 330 degrees."""
-    ranges, events, _ = _run(images / "sonar.ihx", None, tmp_path, "ref")
+def test_run_firmware_first_stop_is_clean_and_maps_like_the_host_drivers(images, tmp_path):
+    """`sonarhil run paper-fig3 --firmware`: the firmware's sweep (its report over TCP) gives a
+    clean verdict, the ranges the SRF02 measured (truth events, docs/devices/srf02.md
+    SRF02-SER-2) at 0, 30, ..., 330 degrees, and a map like the host drivers' own sweep of
+    the same stop (a differential check: the same world, the same mapper)."""
+    fw, host = tmp_path / "fw", tmp_path / "host"
+    common = ["paper-fig3", "--stops", "1", "--no-calibrate", "--no-progress"]
+    assert cli.main(["run", *common, "--firmware", str(images / "sonar.ihx"), "--out", str(fw)]) == 0
+    assert cli.main(["run", *common, "--out", str(host)]) == 0
+    events = read_trace(fw / "trace.jsonl").events
     findings = check_trace(events)
     assert findings == [], [f.as_dict() for f in findings]
     pings = [e for e in events if e["kind"] == "truth" and "reading" in e]
     assert [round(p["shaft_deg"]) for p in pings] == [30 * k for k in range(12)]
-    assert ranges == [p["reading"] if p["echo"] else 0 for p in pings]
+    stop = next(e for e in events if e["kind"] == "truth" and e.get("stop") == 0)
+    assert stop["ranges"] == [p["reading"] if p["echo"] else 0 for p in pings]
+    ours, theirs = (json.loads((d / "report.json").read_text()) for d in (fw, host))
+    for key in ("precision", "recall"):
+        assert abs(ours["walls"][key] - theirs["walls"][key]) <= 0.1, (key, ours["walls"], theirs["walls"])
+    assert abs(ours["free"]["iou"] - theirs["free"]["iou"]) <= 0.1
 
 
 def test_same_firmware_same_trace_bytes(images, tmp_path):
     """Determinism: two runs (boot, the sweep command, its first reading) give identical traces."""
-    a = _run(images / "sonar.ihx", 300_000_000, tmp_path, "a")[2]
-    b = _run(images / "sonar.ihx", 300_000_000, tmp_path, "b")[2]
+    a = _run(images / "sonar.ihx", 500_000_000, tmp_path, "a")[2]
+    b = _run(images / "sonar.ihx", 500_000_000, tmp_path, "b")[2]
     assert a == b and b'"data":"00f5"' in a  # the SRF02's first reply is in it
 
 

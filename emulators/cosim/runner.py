@@ -27,10 +27,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from emulators.buses.serial_line import SRF02_LINE
 from emulators.clock import NS_PER_S, VirtualClock
 from emulators.cosim.link import LinkDevice
 from emulators.cosim.ucsim import Ucsim
-from emulators.buses.serial_line import SRF02_LINE
 from emulators.devices.stepper_phases import COILS, PhaseStepper
 from emulators.ports.serial_port import SerialEndpoint
 from emulators.trace import Trace
@@ -88,7 +88,7 @@ class FirmwareCosim:
         *,
         ranging: Any = None,
         xtal_hz: int = 11_059_200,
-        quantum_ns: int = 100_000_000,
+        quantum_ns: int = 250_000_000,
     ) -> None:
         self.clock, self.trace, self.rxd, self.stepper, self.link = clock, trace, rxd, stepper, link
         self.ranging = ranging  # callable(t_ns) -> bool: the SRF02 is ranging
@@ -126,12 +126,25 @@ class FirmwareCosim:
         self._rx_free_ns = self.now_ns + frame + frame // 8
 
     def _horizon(self, t_ns: int) -> int:
+        """How far s51 may run: to the first instant the firmware could get input.
+
+        That is when the RXD line decides a byte (a reply's frame already on the wire: its
+        stop sample; a byte being received: that decision), never sooner than a device could
+        answer (a byte the SRF02 is receiving is decided at D, its reply at D plus a frame's
+        stop sample at the earliest; an automatic send-back likewise after the model's
+        deadline), or a quantum, or a pending byte s51 can take."""
+        line = self.rxd.line
+        answer_ns = line.device.stop_sample_ns
         cands = [t_ns + self.quantum_ns]
-        for d in (self.rxd.line.next_deadline(), self.rxd.model.next_deadline(), self.link.next_deadline()):
-            if d is not None and d > self.now_ns:
-                cands.append(d)
+        cands += [f.stop_sample + 1 for f in line.tx.frames]
+        host = line._host_rx.next_decision_ns()  # noqa: SLF001  (the line's host-side receiver)
+        dev = line._dev_rx.next_decision_ns()  # noqa: SLF001
+        model = self.rxd.model.next_deadline()
+        cands += [d for d in (host, self.link.next_deadline()) if d is not None]
+        cands += [d + answer_ns for d in (dev, model) if d is not None]
         cands += [max(t, self._rx_free_ns) for t, _ in self._pending_rx]
-        return min(cands)
+        later = [c for c in cands if c > self.now_ns]
+        return min(later) if later else self.now_ns + 1
 
     # --- the lockstep turn ---------------------------------------------------------------
     def _turn(self) -> None:

@@ -3,8 +3,7 @@ turning it, the link device, and the firmware under s51, all on one VirtualClock
 
 ``FirmwareSession(ihx, scenario)`` builds them; ``link`` is the base station's end
 (`VirtualTcpPort`, a TCP connection to the link device); ``sweep()`` asks the firmware for
-one sweep and returns its 12 ranges (cm, 0 = no echo) in index order (position k at k * 30
-degrees), checking the report frame (docs/firmware.md, "Link protocol").
+one sweep and returns its report (protocol/robot_link.py).
 """
 
 from __future__ import annotations
@@ -20,22 +19,7 @@ from emulators.rig import build_rig
 from emulators.trace import Trace
 from emulators.world.scenario import Scenario
 from emulators.world.world import World
-
-POSITIONS = 12
-FRAME_LEN = 2 + 2 * POSITIONS + 1
-
-
-class LinkFrameError(ValueError):
-    """The firmware's report frame is not 'R', n, 12 ranges, checksum."""
-
-
-def parse_report(frame: bytes) -> tuple[int, list[int]]:
-    """(sweep number, ranges) from a report frame; LinkFrameError if it is not one."""
-    if len(frame) != FRAME_LEN or frame[:1] != b"R":
-        raise LinkFrameError(f"report frame must be {FRAME_LEN} bytes starting with 'R', got {frame.hex()}")
-    if sum(frame[:-1]) & 0xFF != frame[-1]:
-        raise LinkFrameError(f"report frame checksum {frame[-1]:02x} != {sum(frame[:-1]) & 0xFF:02x}")
-    return frame[1], [int.from_bytes(frame[2 + 2 * k : 4 + 2 * k], "big") for k in range(POSITIONS)]
+from protocol.robot_link import BOOT, REPORT_LEN, SWEEP, Report, ReportError, decode_report
 
 
 class FirmwareSession:
@@ -49,6 +33,7 @@ class FirmwareSession:
         header: dict[str, Any] | None = None,
         spec: StepperSpec | None = None,
         keep: bool = True,
+        devices: bool = False,
     ) -> None:
         self.world = World.from_scenario(scenario, seed)
         self.clock = VirtualClock()
@@ -57,8 +42,12 @@ class FirmwareSession:
             self.clock,
             None,
             seed=self.world.seed,
-            sources={"range": self.world.range_source(self.stepper)},
-            options={"tic": False, "cmps03": False, "adns3080": False},
+            sources={
+                "range": self.world.range_source(self.stepper),
+                "heading": self.world.heading_source(),
+                "motion": self.world.motion_source(),
+            },
+            options={"tic": False, "cmps03": devices, "adns3080": devices},
         )
         rig_header = {
             **(header or {}),
@@ -78,14 +67,13 @@ class FirmwareSession:
     def boot(self) -> None:
         """Wait for the firmware's 'B' (it sends it after its 100 ms start-up)."""
         got = self.link.read(1)
-        if got != b"B":
-            raise LinkFrameError(f"firmware did not boot: expected 'B' on the link, got {got!r}")
+        if got != BOOT:
+            raise ReportError(f"firmware did not boot: expected 'B' on the link, got {got!r}")
 
-    def sweep(self, timeout_s: float = 10.0) -> list[int]:
-        self.link.write(b"S")
+    def sweep(self, timeout_s: float = 10.0) -> Report:
+        self.link.write(SWEEP)
         self.link.timeout = timeout_s
-        frame = self.link.read(FRAME_LEN)
-        return parse_report(frame)[1]
+        return decode_report(self.link.read(REPORT_LEN))
 
     def close(self) -> None:
         self.cosim.close()
@@ -99,3 +87,62 @@ class FirmwareSession:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class FirmwarePorts:
+    """The base station's ports when the robot sweeps by itself: ``robot`` (the TCP link to
+    the firmware), ``smbus`` (the CMPS03) and ``spi`` (the ADNS-3080), read as on the robot's
+    other controller; no ``srf02`` or ``tic`` (mapper.mission.HostPorts)."""
+
+    srf02 = None
+    tic = None
+
+    def __init__(self, robot: VirtualTcpPort, smbus: Any, spi: Any) -> None:
+        self.robot, self.smbus, self.spi = robot, smbus, spi
+
+
+class FirmwareMission(FirmwareSession):
+    """A whole mission with the firmware in the loop: `FirmwareSession` plus the CMPS03 and
+    the ADNS-3080 sensing the world, the world as operator and the trace as observer, with
+    `emulators.session.MissionSession`'s interface (``ports``, ``clock``, ``operator``,
+    ``observer``, ``seed``, ``truth()``), so ``sonarhil run --firmware`` runs the same mission."""
+
+    def __init__(self, ihx: str | Path, scenario: Scenario, **kwargs: Any) -> None:
+        from emulators.ports.smbus import VirtualSMBus
+        from emulators.ports.spidev import VirtualSpiDev
+        from emulators.session import TraceObserver, WorldOperator
+
+        if kwargs.pop("realtime", False):
+            raise ValueError("--firmware runs in virtual time only (s51 in lockstep): drop --realtime")
+        self.scenario = scenario
+        super().__init__(ihx, scenario, devices=True, keep=False, **kwargs)
+        self.seed = self.world.seed
+        spi = VirtualSpiDev(self.rig.spi_devices["adns3080"], self.clock, self.trace, port="spi0.0")
+        spi.open(0, 0)
+        self.link.timeout = 30.0
+        assert self.rig.i2c_bus is not None  # build_rig always makes one
+        self.ports = FirmwarePorts(self.link, VirtualSMBus(self.rig.i2c_bus, self.clock), spi)
+        self.operator = WorldOperator(self.world)
+        self.observer = TraceObserver(self.world, self.trace)
+
+    def truth(self) -> dict[str, Any]:
+        sm = self.scenario.sonar_mount
+        return {
+            "walls": self.world.truth_walls(),
+            "stop_poses": list(self.observer.stop_poses),
+            "sonar_offset_cm": (sm.x_cm, sm.y_cm),
+            "turns": list(self.observer.turns),
+            "compass_calibrated": bool(self.rig.devices["cmps03"].calibrated),
+        }
+
+    def close(self) -> None:
+        self.ports.spi.close()
+        self.ports.smbus.close()
+        super().close()
+
+
+def firmware_mission(ihx: str | Path) -> Any:
+    """``FirmwareMission`` with its image bound: called like ``MissionSession(scenario, ...)``."""
+    if not Path(ihx).is_file():
+        raise ValueError(f"--firmware {ihx}: no such file (build it with `make firmware`)")
+    return lambda scenario, **kwargs: FirmwareMission(ihx, scenario, **kwargs)
