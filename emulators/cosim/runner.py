@@ -137,8 +137,8 @@ class FirmwareCosim:
         answer_ns = line.device.stop_sample_ns
         cands = [t_ns + self.quantum_ns]
         cands += [f.stop_sample + 1 for f in line.tx.frames]
-        host = line._host_rx.next_decision_ns()  # noqa: SLF001  (the line's host-side receiver)
-        dev = line._dev_rx.next_decision_ns()  # noqa: SLF001
+        host = line._host_rx.next_decision_ns()  # the line's two receivers: no public accessor
+        dev = line._dev_rx.next_decision_ns()
         model = self.rxd.model.next_deadline()
         cands += [d for d in (host, self.link.next_deadline()) if d is not None]
         cands += [d + answer_ns for d in (dev, model) if d is not None]
