@@ -84,3 +84,23 @@ def test_a_robot_that_does_not_boot_is_a_clear_error():
     link.rx = bytearray(b"?")
     with pytest.raises(ReportError, match="boot"):
         RobotLinkDriver(link).sweep()
+
+
+def test_uart_line_from_the_8051s_sfrs():
+    """The frame an 8051 UART sends (docs/firmware.md, "The firmware's UART"): mode 3 + TB8 = 1
+    is 8N2 (SRF02-SER-1), TB8 = 0 a space bit, mode 1 8N1; Timer 1 mode 2 at 11.0592 MHz with
+    TH1 = 0xFD is 9600 baud, SMOD doubles it, 0xFA is 4800."""
+    from emulators.cosim.runner import FirmwareLineError, uart_line
+    from protocol.uart import LineConfig
+
+    xtal = 11_059_200
+    assert uart_line(0xD8, 0x00, 0x21, 0xFD, xtal) == LineConfig(9600, 8, "N", 2)
+    assert uart_line(0xD0, 0x00, 0x21, 0xFD, xtal) == LineConfig(9600, 8, "S", 1)
+    assert uart_line(0x50, 0x00, 0x21, 0xFD, xtal) == LineConfig(9600, 8, "N", 1)
+    assert uart_line(0xD8, 0x80, 0x21, 0xFD, xtal) == LineConfig(19200, 8, "N", 2)
+    assert uart_line(0xD8, 0x00, 0x21, 0xFA, xtal) == LineConfig(4800, 8, "N", 2)
+    assert uart_line(0x98, 0x00, 0x00, 0x00, xtal).baud == round(xtal / 64)  # mode 2
+    with pytest.raises(FirmwareLineError):
+        uart_line(0x10, 0x00, 0x21, 0xFD, xtal)  # mode 0: a shift register
+    with pytest.raises(FirmwareLineError):
+        uart_line(0xD8, 0x00, 0x11, 0xFD, xtal)  # Timer 1 in mode 1: no steady baud
