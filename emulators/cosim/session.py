@@ -62,7 +62,12 @@ class FirmwareSession:
         self.device = LinkDevice(self.clock, self.trace, ep)
         core = self.rig.devices["srf02@0"].core
         self.cosim = FirmwareCosim(str(ihx), self.clock, self.trace, ep, self.stepper, self.device, ranging=core.busy)
-        self.link = VirtualTcpPort(self.device, self.clock, timeout=1.0)
+        try:
+            self.link = VirtualTcpPort(self.device, self.clock, timeout=1.0)
+        except OSError:
+            self.cosim.close()  # no s51 left behind
+            self.device.close()
+            raise
 
     def boot(self) -> None:
         """Wait for the firmware's 'B' (it sends it after its 100 ms start-up)."""

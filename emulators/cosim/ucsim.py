@@ -62,6 +62,8 @@ class Ucsim:
         exe = s51_path()
         if not Path(ihx).is_file():
             raise UcsimError(f"{ihx}: no such firmware image")
+        if any(c in str(Path(ihx).resolve()) for c in '"\n\r'):
+            raise UcsimError(f"{ihx!r}: a path with a quote or a line break cannot be given to s51's console")
         self.dir = Path(tempfile.mkdtemp(prefix="sonarhil-s51-"))
         self.rx_fifo = self.dir / "rx.fifo"
         os.mkfifo(self.rx_fifo)
@@ -78,21 +80,25 @@ class Ucsim:
         self._buf = b""
         self.exchanges = 0
         self.ticks = 0  # oscillator periods simulated since reset
-        self._send(b"set console interactive on\n")
-        self.batch(
-            [
-                f'file "{Path(ihx).resolve()}"',
-                "break sfr w 0x99",
-                f'set hw vcd[0] output "{self.vcd}"',
-                "set hw vcd[0] add sfr[0x90]",
-                "set hw vcd[0] add sfr[0xb0]",
-                "set hw vcd[0] start",
-            ]
-        )
         self._vcd_offset = 0
         self._vcd_partial = b""
         self._vcd_time_ps = 0
         self._vcd_names: dict[str, str] = {}
+        try:
+            self._send(b"set console interactive on\n")
+            self.batch(
+                [
+                    f'file "{Path(ihx).resolve()}"',
+                    "break sfr w 0x99",
+                    f'set hw vcd[0] output "{self.vcd}"',
+                    "set hw vcd[0] add sfr[0x90]",
+                    "set hw vcd[0] add sfr[0xb0]",
+                    "set hw vcd[0] start",
+                ]
+            )
+        except BaseException:
+            self.close()  # no s51 or temporary directory left behind
+            raise
 
     # --- console -------------------------------------------------------------------------
     def _send(self, data: bytes) -> None:
