@@ -13,10 +13,10 @@ import pytest
 
 import conformance.rules_firmware  # noqa: F401  (registers stepper-phase-sequence)
 from conformance.rules import check_trace
-from protocol.trace import read_trace
-from sonarhil import cli
 from emulators.cosim.session import FirmwareSession
 from emulators.world.scenario import load_scenario
+from protocol.trace import read_trace
+from sonarhil import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "firmware" / "build"
