@@ -68,9 +68,8 @@ def uart_line(scon: int, pcon: int, tmod: int, th1: int, xtal_hz: int) -> LineCo
 
 @dataclass
 class CosimStats:
-    exchanges: int = 0
-    steps: int = 0
-    wall_s: float = 0.0
+    turns: int = 0  # lockstep turns (s51 exchanges: Ucsim.exchanges)
+    wall_s: float = 0.0  # wall time spent in the turns
     rx_late_ns: list[int] = field(default_factory=list)
 
 
@@ -100,7 +99,6 @@ class FirmwareCosim:
         self._pending_rx: list[tuple[int, bytes]] = []
         self._rx_free_ns = 0  # when s51's receiver has finished the last byte it was given
         self._line: LineConfig | None = None
-        self._p1 = 0xFF
         self.stats = CosimStats()
         self.closed = False
         rxd.host_sink = self._on_rx
@@ -158,8 +156,7 @@ class FirmwareCosim:
         want_ticks = (horizon - self.now_ns) * self.xtal_hz // NS_PER_S
         n = max(1, int(want_ticks / self._cpi))
         result = self.sim.step(n, (SCON, PCON, TMOD, TH1))
-        self.stats.exchanges += 1
-        self.stats.steps += 1
+        self.stats.turns += 1
         ran = result.ticks - self.ticks
         if not result.sbuf_write and ran > 0:
             self._cpi = max(12.0, ran / n)
@@ -211,7 +208,12 @@ class FirmwareCosim:
             min_interval_ns=self.stepper.spec.min_interval_ns,
             why=change.why,
         )
-        if change.moved and self.ranging is not None and self.ranging(t_ns):
+        if change.moved and self.ranging is not None:
+            # judged when the clock is there: s51 runs ahead, a ranging may start in between
+            self.clock.call_at(t_ns, lambda: self._moved_while_ranging(t_ns))
+
+    def _moved_while_ranging(self, t_ns: int) -> None:
+        if self.trace is not None and self.ranging is not None and self.ranging(t_ns):
             self.trace.emit(
                 t_ns,
                 "p1",
@@ -224,4 +226,3 @@ class FirmwareCosim:
     def close(self) -> None:
         self.closed = True
         self.sim.close()
-        self.stats.exchanges = self.sim.exchanges
