@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from emulators.clock import NS_PER_S
+from emulators.cosim.session import firmware_mission
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import Scenario, load_scenario
 from mapper.evaluation import MissionTruth, accuracy, evaluate_mission, write_outputs
@@ -198,6 +199,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="also draw compare.png: the grid and the paper map of this run's sweeps side by side",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument(
+        "--firmware",
+        metavar="FILE.ihx",
+        default=None,
+        help="the robot's 8051 firmware under s51 sweeps; the base station maps its reports (docs/firmware.md)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -235,14 +242,15 @@ def _other_maps(result: MissionResult, truth: MissionTruth) -> dict[str, tuple[M
 
 
 def _tour(
-    scenario: Scenario, config: MissionConfig, args: argparse.Namespace, outputs: RunDirectory
+    scenario: Scenario, config: MissionConfig, args: argparse.Namespace, outputs: RunDirectory, session_cls: Any
 ) -> tuple[str, MissionResult | None, dict[str, Any] | None, int | None]:
-    """The mission in its session: (status, the result or what was done, the truth, the seed).
-    A KeyboardInterrupt (SIGINT, SIGTERM) ends it early with status "interrupted"."""
+    """The mission in its session (``session_cls``: `MissionSession`, or the firmware's): (status,
+    the result or what was done, the truth, the seed). A KeyboardInterrupt (SIGINT, SIGTERM)
+    ends it early with status "interrupted"."""
     header = {"command": "run", "scenario": scenario.name, "method": args.method, "realtime": args.realtime}
     status, result, truth, seed = "complete", None, None, args.seed
     try:
-        with MissionSession(
+        with session_cls(
             scenario, seed=args.seed, realtime=args.realtime, trace_path=outputs.partial("trace.jsonl"), header=header
         ) as session:
             progress = None if args.no_progress else _Progress(scenario.name, session.clock)
@@ -277,10 +285,13 @@ def run(args: argparse.Namespace) -> int:
         localization=args.localization,
     )
     outdir = _prepare_out(args.out or str(default_out(scenario.name, args.method)))
+    session_cls = (
+        MissionSession if args.firmware is None else firmware_mission(args.firmware)
+    )  # a missing file: refused
     outputs = RunDirectory(outdir)
     outputs.clear()  # an earlier run's files go before this run writes any
     with interrupts_as_keyboard_interrupt():
-        status, result, truth, seed = _tour(scenario, config, args, outputs)
+        status, result, truth, seed = _tour(scenario, config, args, outputs, session_cls)
         with signals_deferred() as deferred:  # the outputs are written whole, then a signal counts
             outputs.commit("trace.jsonl")
             n = 0 if result is None or truth is None else min(len(result.est_poses), len(truth["stop_poses"]))

@@ -9,7 +9,7 @@ the catalogue is docs/conformance.md.
 
 from __future__ import annotations
 
-from . import adns3080, cmps03, cross, serial_line, srf02, tic  # noqa: F401  (registers the rules)
+from . import adns3080, cmps03, cross, serial_line, srf02, stepper, tic  # noqa: F401  (registers the rules)
 from .adns3080 import adns_register_reads
 from .base import RULES, SEVERITIES, SEVERITY_RANK, Context, Event, Finding, Rule, check_trace, rule
 
