@@ -32,7 +32,7 @@ import re
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 if TYPE_CHECKING:
     import pytest
@@ -86,18 +86,46 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 def _settings(node: pytest.Item) -> dict[str, Any]:
-    import pytest
-
+    """The marker's keywords; a ValueError naming what is wrong."""
     marker = node.get_closest_marker(MARKER)
     if marker is None:
         return {}
     if marker.args:
-        raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
+        raise ValueError(f"@pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
     unknown = sorted(set(marker.kwargs) - set(MARKER_KEYS))
     if unknown:
         known, bad = ", ".join(MARKER_KEYS), ", ".join(unknown)
-        raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {bad}; known: {known}")
+        raise ValueError(f"@pytest.mark.sonarhil: unknown keyword(s) {bad}; known: {known}")
     return dict(marker.kwargs)
+
+
+def _rule_names(settings: dict[str, Any]) -> list[str] | None:
+    rules = settings.get("rules")
+    return [rules] if isinstance(rules, str) else rules
+
+
+def _checked_settings(request: pytest.FixtureRequest) -> dict[str, Any]:
+    """The marker's settings, its ``fail_on`` and ``rules`` checked at set-up: a mistake is the
+    test's one-line error before its body runs, never a "finding" noticed afterwards (where a
+    test failing for its own reason would hide it)."""
+    import pytest
+
+    from sonarhil.testing import judge
+
+    try:
+        settings = _settings(request.node)
+        judge([], fail_on=settings.get("fail_on", "error"), rules=_rule_names(settings))
+    except ValueError as exc:
+        text = str(exc)
+        pytest.fail(text if text.startswith("@pytest.mark") else f"@pytest.mark.sonarhil: {text}", pytrace=False)
+    return settings
+
+
+def _refused(exc: Exception) -> NoReturn:
+    """A bench or scenario that cannot be used: the config reader's one line, no traceback."""
+    import pytest
+
+    pytest.fail(f"sonarhil: {exc}", pytrace=False)
 
 
 def _trace_path(request: pytest.FixtureRequest, kind: str) -> Path:
@@ -117,9 +145,7 @@ def _judge(item: pytest.Item, used: list[_Used]) -> tuple[list[str], list[str]]:
 
     settings = _settings(item)
     fail_on = settings.get("fail_on", "error")
-    rules = settings.get("rules")
-    if isinstance(rules, str):
-        rules = [rules]
+    rules = _rule_names(settings)
     every: list[str] = []
     failing: list[str] = []
     for u in used:
@@ -150,19 +176,23 @@ def _make_plugin() -> object:
         @pytest.fixture
         def sonarhil_rig(self, request: pytest.FixtureRequest) -> Iterator[Any]:
             """The bench's devices in virtual time for this test (`sonarhil.testing.VirtualRig`)."""
+            from emulators.config import ConfigError
             from sonarhil.testing import VirtualRig
 
-            settings = _settings(request.node)
+            settings = _checked_settings(request)
             bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
             scenario = settings.get("scenario", request.config.getoption("sonarhil_scenario"))
             path = _trace_path(request, "rig")
-            rig = VirtualRig(
-                bench,
-                scenario=scenario,
-                seed=settings.get("seed"),
-                trace_path=path,
-                header={"command": "pytest", "test": request.node.nodeid},
-            )
+            try:
+                rig = VirtualRig(
+                    bench,
+                    scenario=scenario,
+                    seed=settings.get("seed"),
+                    trace_path=path,
+                    header={"command": "pytest", "test": request.node.nodeid},
+                )
+            except ConfigError as exc:
+                _refused(exc)
             used = register(request, rig, path)
             try:
                 yield rig
@@ -172,17 +202,19 @@ def _make_plugin() -> object:
         @pytest.fixture
         def sonarhil_served(self, request: pytest.FixtureRequest) -> Iterator[Any]:
             """The bench's devices in real time behind ptys and the shim (`sonarhil.testing.ServedDevices`)."""
+            from emulators.config import ConfigError
             from sonarhil.testing import ServedDevices
 
-            settings = _settings(request.node)
+            settings = _checked_settings(request)
             if settings.get("scenario") is not None:
-                raise pytest.UsageError(
-                    f"{request.node.nodeid}: sonarhil_served serves a bench; a scenario needs sonarhil_rig"
-                )
+                pytest.fail("sonarhil_served serves a bench; a scenario needs sonarhil_rig", pytrace=False)
             bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
             path = _trace_path(request, "served")
             header = {"command": "pytest", "test": request.node.nodeid}
-            served = ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header)
+            try:
+                served = ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header)
+            except ConfigError as exc:
+                _refused(exc)
             used = register(request, served, path)
             try:
                 yield served
@@ -200,7 +232,7 @@ def _make_plugin() -> object:
             if report.when == "call" and item.get_closest_marker(MARKER) is not None:
                 try:
                     every, failing = _judge(item, used)
-                except ValueError as exc:  # an unknown rule or fail_on
+                except ValueError as exc:  # refused at set-up already (_checked_settings); a rule's own error
                     every, failing = [], [f"@pytest.mark.sonarhil: {exc}"]
                 if failing and report.passed:
                     report.outcome = "failed"

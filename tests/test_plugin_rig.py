@@ -112,7 +112,7 @@ def test_other_rule_only(sonarhil_rig):
     _range_after(sonarhil_rig, 10_000_000)
 """,
     )
-    result.assert_outcomes(passed=1, failed=3)
+    result.assert_outcomes(passed=1, failed=1, errors=2)  # a bad fail_on or rule: refused at set-up
     out = result.stdout.str()
     assert "sonarhil findings" in out and "srf02-serial-wait" in out  # reported beside the test's own failure
     assert "fail_on must be one of" in out and "'sometimes'" in out
