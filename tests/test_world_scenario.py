@@ -265,3 +265,18 @@ def test_the_example_in_docs_world_md_loads():
     sc = parse_scenario(block, "docs/world.md")
     assert sc.name == "corridor" and len(sc.stops) == 3 and sc.mouse_mount.x_cm == -8
     assert sc.stops[2].turn_rate_deg_s == 30 and sc.floor[0].squal == 6
+
+
+def test_a_stop_too_close_to_or_on_a_wall_is_named_once_and_said_plainly():
+    """Found in review (issue 15: "messages do not repeat the file or field name twice"): a first
+    stop 1 cm from a wall read "stops[0]: stops[0] passes 1.0 cm from walls[0]", and a stop on
+    the wall line "outside every closed room"."""
+    near = BASE + "\n[[stops]]\nx_cm = 395\ny_cm = 200\n"
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(near, "m.toml")
+    assert e.value.path == "stops[0]"
+    assert e.value.reason == "(395, 200) stands 5.0 cm from walls[0] (robot.radius_cm = 15)"
+    on = BASE + "\n[[stops]]\nx_cm = 50\ny_cm = 50\n\n[[stops]]\nx_cm = 400\ny_cm = 200\n"
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(on, "m.toml")
+    assert e.value.path == "stops[1]" and e.value.reason == "(400, 200) is on walls[0]"

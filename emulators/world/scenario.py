@@ -362,9 +362,14 @@ def _check_rooms(r: _Reader, sc: Scenario) -> None:
             ("walls", 0),
             "no closed room: at least one [[walls]] must have closed = true and hold the stops (docs/world.md)",
         )
+    segs, owner = sc.segments(), _owners(sc)
     for k, s in enumerate(sc.stops):
         where = f"({s.x_cm:g}, {s.y_cm:g})"
         if not any(geo.point_in_polygon(s.x_cm, s.y_cm, w.points) for _, w in rooms):
+            here = np.array([s.x_cm, s.y_cm])
+            dist = geo.segment_segment_distance(segs, here, here)
+            if dist.size and float(dist.min()) == 0.0:
+                raise r.fail(f"stops[{k}]", f"{where} is on {owner[int(np.argmin(dist))]}")
             names = ", ".join(f"walls[{i}]" + (f" {w.name!r}" if w.name else "") for i, w in rooms)
             raise r.fail(f"stops[{k}]", f"{where} is outside every closed room ({names})")
         for j, o in enumerate(sc.obstacles):
@@ -373,15 +378,19 @@ def _check_rooms(r: _Reader, sc: Scenario) -> None:
                 raise r.fail(f"stops[{k}]", f"{where} is inside obstacles[{j}]{name}, which is solid")
 
 
-def _check_moves(r: _Reader, sc: Scenario) -> None:
-    """Every stop and every straight drive keeps ``robot.radius_cm`` from walls and obstacles."""
+def _owners(sc: Scenario) -> list[str]:
+    """The name of the wall or obstacle each of ``sc.segments()`` belongs to, in that order."""
     named = [(f"walls[{i}]", w) for i, w in enumerate(sc.walls)] + [
         (f"obstacles[{i}]", o) for i, o in enumerate(sc.obstacles)
     ]
-    if not named:
+    return [n for n, p in named for _ in range(len(p.segments()))]
+
+
+def _check_moves(r: _Reader, sc: Scenario) -> None:
+    """Every stop and every straight drive keeps ``robot.radius_cm`` from walls and obstacles."""
+    if not sc.walls and not sc.obstacles:
         return
-    segs = sc.segments()
-    owner = [n for n, p in named for _ in range(len(p.segments()))]
+    segs, owner = sc.segments(), _owners(sc)
     radius = sc.robot.radius_cm
     prev = None
     for i, s in enumerate(sc.stops):
@@ -390,8 +399,12 @@ def _check_moves(r: _Reader, sc: Scenario) -> None:
         dist = geo.segment_segment_distance(segs, a, here)
         j = int(np.argmin(dist))
         if dist[j] == 0.0 or dist[j] < radius:
-            what = f"stops[{i}]" if prev is None else f"the move from stops[{i - 1}] to stops[{i}]"
-            verb = "crosses" if dist[j] == 0.0 else f"passes {dist[j]:.1f} cm from"
+            if prev is None:  # the start: no move, the robot stands there (the field names the stop)
+                what = f"({s.x_cm:g}, {s.y_cm:g})"
+                verb = "is on" if dist[j] == 0.0 else f"stands {dist[j]:.1f} cm from"
+            else:
+                what = f"the move from stops[{i - 1}] to stops[{i}]"
+                verb = "crosses" if dist[j] == 0.0 else f"passes {dist[j]:.1f} cm from"
             raise r.fail(f"stops[{i}]", f"{what} {verb} {owner[j]} (robot.radius_cm = {radius:g})")
         prev = here
 
