@@ -59,10 +59,11 @@ NS_PER_S = 1_000_000_000
 
 def heading180(deg: float, ndigits: int | None = None) -> float:
     """A heading in (-180, 180] (report.json's convention: 180, never -180); with ``ndigits``
-    rounded first and after, so the rounding never lands on -180 nor leaves float residue."""
+    rounded first and after, so the rounding never lands on -180 nor leaves float residue. A zero
+    is +0.0 (``+ 0.0``: the negation makes it -0.0, which JSON writes as a negative angle)."""
     if ndigits is None:
-        return -((-float(deg) + 180.0) % 360.0 - 180.0)
-    return round(heading180(round(float(deg), ndigits)), ndigits)
+        return -((-float(deg) + 180.0) % 360.0 - 180.0) + 0.0
+    return round(heading180(round(float(deg), ndigits)), ndigits) + 0.0
 
 
 def world_to_map(start: Sequence[float], x, y):

@@ -109,3 +109,12 @@ def test_default_out_differs_per_scenario_and_method():
     assert run_cmd.default_out("arena", "grid") == Path("out/arena-grid")
     assert run_cmd.default_out("paper-fig3", "paper") == Path("out/paper-fig3-paper")
     assert run_cmd.default_out("../x y", "grid") == Path("out/x_y-grid")  # never outside out/
+
+
+@pytest.mark.parametrize(("deg", "ndigits"), [(0.0, None), (-0.0, None), (360.0, None), (-0.001, 2), (0.004, 2)])
+def test_a_zero_heading_is_written_0_not_minus_0(deg, ndigits):
+    """Found in review: report.json said "est": [0.0, 0.0, -0.0] and "err_deg": -0.0 for every
+    heading of 0 (the modulo formula's sign), which reads as a tiny negative angle."""
+    h = heading180(deg, ndigits)
+    assert h == 0.0 and math.copysign(1.0, h) == 1.0
+    assert json.dumps(h) == "0.0"
