@@ -292,6 +292,21 @@ def human_report(v: Verdict, out: Any) -> None:
     )
 
 
+def check_report_path(option: str, path: str | None) -> None:
+    """A report file the run will write, checked before the program runs (which may take minutes):
+    a ValueError naming the option when it is a directory or its directory does not exist."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{option} {path}: is a directory, not a file")
+    parent = p.parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: no such directory {str(parent)!r}")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {path}: the directory {str(parent)!r} is not writable")
+
+
 def write_json(v: Verdict, path: str) -> None:
     with open(path, "w", encoding="utf-8") as fh:
         for f in v.findings:
@@ -338,6 +353,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("no command given: sonarhil conform [options] -- CMD ARGS...")
     if not args.timeout > 0:
         raise ValueError(f"--timeout must be a number of seconds > 0, got {args.timeout:g}")
+    for option, path in (("--json", args.json), ("--junit", args.junit)):
+        check_report_path(option, path)
     if args.scenario is None and args.target_cm is None:
         args.scenario = DEFAULT_SCENE
     bench, scenario = bench_and_world(args)
