@@ -95,11 +95,13 @@ def run(args: argparse.Namespace) -> int:
     from sonarhil.selftest.targets import EmulatorTarget
 
     if args.target_cm is not None and not 0 < args.target_cm <= 1000:
-        raise ValueError(f"--target-cm must be a distance 0..1000 cm, got {args.target_cm:g}")
+        raise ValueError(f"--target-cm must be a distance above 0 and at most 1000 cm, got {args.target_cm:g}")
     checks = [c for c in all_checks() if not args.device or c.device in args.device]
     hardware = _hardware(args)
     if args.write_bench and hardware is None:
         raise ValueError("--write-bench needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
+    if args.no_emulator and hardware is None:  # else nothing runs and an empty table "passes"
+        raise ValueError("--no-emulator needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
     if hardware is not None:
         hardware.open_all()  # a wrong path is a usage error, before anything runs
     columns: dict[str, Any] = {}
