@@ -33,7 +33,7 @@ from conformance.rules import RULES, check_trace
 from emulators.served import ServedRig
 from protocol.trace import read_trace
 from sonarhil.execute import WORLD_HELP, add_world_option, bench_and_world, run_program
-from sonarhil.options import BENCH_HELP, HelpFormatter, add_rig_options
+from sonarhil.options import BENCH_HELP, HelpFormatter, add_rig_options, check_report_path
 
 DEFAULT_SCENE = "paper-fig3"  # a room, a box, three stops: 2 s at each, a 5 s drive between them
 SEVERITIES = ("error", "warning", "info")
@@ -290,21 +290,6 @@ def human_report(v: Verdict, out: Any) -> None:
         f"{verdict}: {len(v.findings)} findings ({counted} at or above {v.fail_on}) from {len(RULES) + 1} checks; "
         f"program status {v.status}"
     )
-
-
-def check_report_path(option: str, path: str | None) -> None:
-    """A report file the run will write, checked before the program runs (which may take minutes):
-    a ValueError naming the option when it is a directory or its directory does not exist."""
-    if path is None:
-        return
-    p = Path(path)
-    if p.is_dir():
-        raise ValueError(f"{option} {path}: is a directory, not a file")
-    parent = p.parent
-    if not parent.is_dir():
-        raise ValueError(f"{option} {path}: no such directory {str(parent)!r}")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{option} {path}: the directory {str(parent)!r} is not writable")
 
 
 def write_json(v: Verdict, path: str) -> None:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import typing
+from pathlib import Path
 
 import msgspec
 
@@ -129,3 +131,19 @@ def add_rig_options(parser: argparse.ArgumentParser) -> None:
         help=f"distance of the fixed sonar target in cm, {num(TARGET_MIN_CM)}..{num(TARGET_MAX_CM)} "
         "(default: the bench file's target_cm, else 100)",
     )
+
+
+def check_report_path(option: str, path: str | None) -> None:
+    """A file a command writes when its run is over (conform's reports, selftest's bench), checked
+    before the run (a program or a hardware session may take minutes):
+    a ValueError naming the option when it is a directory or its directory does not exist."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{option} {path}: is a directory, not a file")
+    parent = p.parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: no such directory {str(parent)!r}")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {path}: the directory {str(parent)!r} is not writable")

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sonarhil.options import HelpFormatter
+from sonarhil.options import HelpFormatter, check_report_path
 from sonarhil.selftest.targets import NEEDS, SETUP_HINT
 
 DESCRIPTION = """\
@@ -100,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
     hardware = _hardware(args)
     if args.write_bench and hardware is None:
         raise ValueError("--write-bench needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
+    check_report_path("--write-bench", args.write_bench)  # before a session that may take minutes
     if args.no_emulator and hardware is None:  # else nothing runs and an empty table "passes"
         raise ValueError("--no-emulator needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
     if hardware is not None:

@@ -112,6 +112,7 @@ def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_p
         # found in review: nothing ran, an empty table, exit 0 (a silent pass)
         (["--no-emulator"], "--no-emulator needs a hardware run"),
         (["--no-emulator", "--json"], "--no-emulator needs a hardware run"),
+        (["--i2c-bus", "1000", "--write-bench", "/nonexistent/b.toml"], "--write-bench /nonexistent/b.toml: no such"),
         (["--spi", "/dev/spi"], "--spi must be /dev/spidevB.C"),
         (["--target-cm", "0"], "--target-cm must be a distance above 0 and at most 1000 cm, got 0"),
         (["--i2c-bus", "-1"], "--i2c-bus must be 0..1023"),
