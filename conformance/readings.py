@@ -135,19 +135,19 @@ def parse_reading(text: str, t_ns: int, lineno: int = 0) -> Reading | None:
     if not isinstance(obj, dict) or "device" not in obj:
         return None
     device = obj["device"]
-    if device not in DEVICES:
+    if not isinstance(device, str) or device not in DEVICES:  # a list or object is unhashable
         raise ReadingError(f"device must be one of {', '.join(DEVICES)}, got {json.dumps(device)[:40]}")
     quantities = DEVICES[device]
     quantity = obj.get("quantity", quantities[0] if len(quantities) == 1 else None)
-    if quantity not in quantities:
-        raise ReadingError(f"{device}: quantity must be one of {', '.join(quantities)}, got {json.dumps(quantity)}")
+    if not isinstance(quantity, str) or quantity not in quantities:
+        raise ReadingError(f"{device}: quantity must be one of {', '.join(quantities)}, got {json.dumps(quantity)[:40]}")
     value = obj.get("value", "missing")
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if value is not None and not (number and math.isfinite(value)):
         raise ReadingError(f"{device}: value must be a finite number (or null: no echo), got {json.dumps(value)[:40]}")
     unit_name = obj.get("unit", DEFAULT_UNIT.get(device))
-    if unit_name not in UNITS[device]:
-        raise ReadingError(f"{device}: unit must be one of {', '.join(UNITS[device])}, got {json.dumps(unit_name)}")
+    if not isinstance(unit_name, str) or unit_name not in UNITS[device]:
+        raise ReadingError(f"{device}: unit must be one of {', '.join(UNITS[device])}, got {json.dumps(unit_name)[:40]}")
     address, port = obj.get("address"), obj.get("port")
     if address is not None and (isinstance(address, bool) or not isinstance(address, int)):
         raise ReadingError(f"{device}: address must be an integer, got {json.dumps(address)[:40]}")
