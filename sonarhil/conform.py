@@ -110,7 +110,8 @@ class LineReader:
         self.master, slave = os.openpty()
         tty.setraw(slave)
         self.slave: int | None = slave
-        self.now_ns, self.echo = now_ns, echo if echo is not None else sys.stdout
+        self.now_ns = now_ns
+        self.echo: Any = echo if echo is not None else sys.stdout
         self.readings: list[rd.Reading] = []
         self.bad: list[rd.ReadingFinding] = []
         self.lines = 0
@@ -141,7 +142,11 @@ class LineReader:
     def _line(self, raw: bytes, t_ns: int) -> None:
         self.lines += 1
         text = raw.decode("utf-8", "replace").rstrip("\r")
-        print(text, file=self.echo, flush=True)
+        if self.echo is not None:
+            try:
+                print(text, file=self.echo, flush=True)
+            except OSError:  # our stdout is gone (`| head`): keep reading, or the program blocks on its pty
+                self.echo = None
         try:
             reading = rd.parse_reading(text, t_ns, self.lines)
         except rd.ReadingError as exc:
@@ -400,11 +405,11 @@ def _conform(args: argparse.Namespace, cmd: list[str], bench: Any, scenario: Any
         fail_on=args.fail_on,
         torn_tail=trace.torn_tail,
     )
-    human_report(verdict, sys.stdout)
-    if args.json:
+    if args.json:  # the machine reports first: they survive a closed stdout (`| head`)
         write_json(verdict, args.json)
     if args.junit:
         write_junit(verdict, args.junit)
+    human_report(verdict, sys.stdout)
     sys.stdout.flush()
     return 1 if verdict.failed else 0
 
