@@ -122,6 +122,11 @@ class ReadingError(ValueError):
     """A line that names a device but is not a valid reading."""
 
 
+def _quoted(value: Any) -> str:
+    """A value from the program's line as JSON, cut to 40 characters for a message."""
+    return json.dumps(value)[:40]
+
+
 def parse_reading(text: str, t_ns: int, lineno: int = 0) -> Reading | None:
     """The reading on one stdout line; None for a line that is not a reading (not a JSON
     object with ``device``); `ReadingError` for one that names a device but breaks the schema."""
@@ -136,23 +141,23 @@ def parse_reading(text: str, t_ns: int, lineno: int = 0) -> Reading | None:
         return None
     device = obj["device"]
     if not isinstance(device, str) or device not in DEVICES:  # a list or object is unhashable
-        raise ReadingError(f"device must be one of {', '.join(DEVICES)}, got {json.dumps(device)[:40]}")
+        raise ReadingError(f"device must be one of {', '.join(DEVICES)}, got {_quoted(device)}")
     quantities = DEVICES[device]
     quantity = obj.get("quantity", quantities[0] if len(quantities) == 1 else None)
     if not isinstance(quantity, str) or quantity not in quantities:
-        raise ReadingError(f"{device}: quantity must be one of {', '.join(quantities)}, got {json.dumps(quantity)[:40]}")
+        raise ReadingError(f"{device}: quantity must be one of {', '.join(quantities)}, got {_quoted(quantity)}")
     value = obj.get("value", "missing")
     number = isinstance(value, (int, float)) and not isinstance(value, bool)
     if value is not None and not (number and math.isfinite(value)):
-        raise ReadingError(f"{device}: value must be a finite number (or null: no echo), got {json.dumps(value)[:40]}")
+        raise ReadingError(f"{device}: value must be a finite number (or null: no echo), got {_quoted(value)}")
     unit_name = obj.get("unit", DEFAULT_UNIT.get(device))
     if not isinstance(unit_name, str) or unit_name not in UNITS[device]:
-        raise ReadingError(f"{device}: unit must be one of {', '.join(UNITS[device])}, got {json.dumps(unit_name)[:40]}")
+        raise ReadingError(f"{device}: unit must be one of {', '.join(UNITS[device])}, got {_quoted(unit_name)}")
     address, port = obj.get("address"), obj.get("port")
     if address is not None and (isinstance(address, bool) or not isinstance(address, int)):
-        raise ReadingError(f"{device}: address must be an integer, got {json.dumps(address)[:40]}")
+        raise ReadingError(f"{device}: address must be an integer, got {_quoted(address)}")
     if port is not None and not isinstance(port, str):
-        raise ReadingError(f"{device}: port must be a string, got {json.dumps(port)[:40]}")
+        raise ReadingError(f"{device}: port must be a string, got {_quoted(port)}")
     return Reading(int(t_ns), lineno, stripped, device, quantity, value, UNITS[device][unit_name], address, port)
 
 
