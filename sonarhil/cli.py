@@ -36,11 +36,13 @@ examples:
   sonarhil run                                  map the embedded arena into out/arena-grid/
   sonarhil serve --bench bench.toml             serve the devices until Ctrl-C
   sonarhil exec -- i2cdetect -y {i2c_bus}       run one program against the devices
-  sonarhil check out/arena-grid/trace.jsonl            check a recorded trace
+  sonarhil conform -- ./driver {srf02_tty}      run a program and judge it: every rule
+  sonarhil check out/arena-grid/trace.jsonl     check a recorded trace
   sonarhil COMMAND --help                       what a command does, its options and defaults
 
-exit status: 0 done; 1 findings (check, golden); 2 a usage error or a refused input
-(a bad option, file or trace); exec exits with the program's own status.
+exit status: 0 done; 1 findings or a failed check (check, conform, golden, selftest);
+2 a usage error or a refused input (a bad option, file or trace); 130 an interrupted run;
+exec exits with the program's own status.
 Set SONARHIL_DEBUG=1 to see the traceback behind an error."""
 
 

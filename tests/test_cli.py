@@ -102,6 +102,17 @@ def test_top_level_help_lists_run_first_and_reads_like_a_manual(capsys):
     assert "``" not in text and "a module" not in text and "add_parser" not in text
 
 
+def test_top_level_help_says_which_commands_exit_1_and_aligns_its_examples(capsys):
+    """Found in review: the exit-status line named only check and golden for status 1 (conform
+    and selftest exit 1 too) and one example's description stood off its column."""
+    text = help_text(capsys)
+    flat = " ".join(text.split())
+    assert "(check, conform, golden, selftest)" in flat and "130 an interrupted run" in flat
+    block = text.split("examples:", 1)[1].split("\n\n", 1)[0]
+    columns = {len(m.group(1)) for m in re.finditer(r"^(  sonarhil .*?\s{2,})\S", block, re.M)}
+    assert len(columns) == 1, block
+
+
 @pytest.mark.parametrize("command", COMMANDS)
 def test_every_command_help_has_examples_and_no_markup(capsys, command):
     text = help_text(capsys, command)
