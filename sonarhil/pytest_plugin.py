@@ -29,10 +29,10 @@ tests' traces are kept).
 from __future__ import annotations
 
 import re
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import pytest
@@ -104,28 +104,50 @@ def _rule_names(settings: dict[str, Any]) -> list[str] | None:
     return [rules] if isinstance(rules, str) else rules
 
 
-def _checked_settings(request: pytest.FixtureRequest) -> dict[str, Any]:
-    """The marker's settings, its ``fail_on`` and ``rules`` checked at set-up: a mistake is the
-    test's one-line error before its body runs, never a "finding" noticed afterwards (where a
-    test failing for its own reason would hide it)."""
-    import pytest
-
+def _check_marker(settings: dict[str, Any]) -> None:
+    """``fail_on``, ``rules`` and ``seed`` as the rules and bench files take them (their own
+    messages); a ValueError naming what is wrong."""
+    from emulators.bench import check_bench
     from sonarhil.testing import judge
+
+    rules = settings.get("rules")
+    if rules is not None and not (
+        isinstance(rules, str) or (isinstance(rules, (list, tuple)) and all(isinstance(r, str) for r in rules))
+    ):
+        raise ValueError(f"rules must be a rule name or a list of them, got {rules!r}")
+    judge([], fail_on=settings.get("fail_on", "error"), rules=_rule_names(settings))
+    if settings.get("seed") is not None:
+        check_bench({"seed": settings["seed"]}, "@pytest.mark.sonarhil")
+
+
+def _checked_settings(request: pytest.FixtureRequest) -> dict[str, Any]:
+    """The marker's settings, checked at set-up: a mistake is the test's one-line error before
+    its body runs, never a "finding" noticed afterwards (where a test failing for its own
+    reason would hide it)."""
+    import pytest
 
     try:
         settings = _settings(request.node)
-        judge([], fail_on=settings.get("fail_on", "error"), rules=_rule_names(settings))
-    except ValueError as exc:
+        _check_marker(settings)
+    except ValueError as exc:  # (a BenchError too) failed outside the handler: no chained traceback
         text = str(exc)
-        pytest.fail(text if text.startswith("@pytest.mark") else f"@pytest.mark.sonarhil: {text}", pytrace=False)
-    return settings
+    else:
+        return settings
+    pytest.fail(text if text.startswith("@pytest.mark") else f"@pytest.mark.sonarhil: {text}", pytrace=False)
 
 
-def _refused(exc: Exception) -> NoReturn:
-    """A bench or scenario that cannot be used: the config reader's one line, no traceback."""
+def _built(make: Callable[[], Any]) -> Any:
+    """``make()``; a bench or scenario that cannot be used is the config reader's one line, no
+    traceback (failed outside the handler, so no chained one either)."""
     import pytest
 
-    pytest.fail(f"sonarhil: {exc}", pytrace=False)
+    from emulators.config import ConfigError
+
+    try:
+        return make()
+    except ConfigError as exc:
+        text = f"sonarhil: {exc}"
+    pytest.fail(text, pytrace=False)
 
 
 def _trace_path(request: pytest.FixtureRequest, kind: str) -> Path:
@@ -176,23 +198,21 @@ def _make_plugin() -> object:
         @pytest.fixture
         def sonarhil_rig(self, request: pytest.FixtureRequest) -> Iterator[Any]:
             """The bench's devices in virtual time for this test (`sonarhil.testing.VirtualRig`)."""
-            from emulators.config import ConfigError
             from sonarhil.testing import VirtualRig
 
             settings = _checked_settings(request)
             bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
             scenario = settings.get("scenario", request.config.getoption("sonarhil_scenario"))
             path = _trace_path(request, "rig")
-            try:
-                rig = VirtualRig(
+            rig = _built(
+                lambda: VirtualRig(
                     bench,
                     scenario=scenario,
                     seed=settings.get("seed"),
                     trace_path=path,
                     header={"command": "pytest", "test": request.node.nodeid},
                 )
-            except ConfigError as exc:
-                _refused(exc)
+            )
             used = register(request, rig, path)
             try:
                 yield rig
@@ -202,7 +222,6 @@ def _make_plugin() -> object:
         @pytest.fixture
         def sonarhil_served(self, request: pytest.FixtureRequest) -> Iterator[Any]:
             """The bench's devices in real time behind ptys and the shim (`sonarhil.testing.ServedDevices`)."""
-            from emulators.config import ConfigError
             from sonarhil.testing import ServedDevices
 
             settings = _checked_settings(request)
@@ -211,10 +230,7 @@ def _make_plugin() -> object:
             bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
             path = _trace_path(request, "served")
             header = {"command": "pytest", "test": request.node.nodeid}
-            try:
-                served = ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header)
-            except ConfigError as exc:
-                _refused(exc)
+            served = _built(lambda: ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header))
             used = register(request, served, path)
             try:
                 yield served

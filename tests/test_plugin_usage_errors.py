@@ -50,6 +50,9 @@ def test_typo_rule(sonarhil_rig):
         ('bench={"srf02": {"mode": "spi"}}', 'srf02.mode: must be one of "i2c", "serial", got "spi"'),
         ('benchh="x.toml"', "unknown keyword(s) benchh"),
         ('fail_on="sometimes"', "fail_on must be one of"),
+        ("seed=-1", "seed: must be an integer between 0 and 9223372036854775807, got -1"),  # ran with -1
+        ('seed="abc"', 'seed: must be an integer between 0 and 9223372036854775807, got "abc"'),  # TypeError
+        ("rules=123", "rules must be a rule name or a list of them, got 123"),  # TypeError
     ],
 )
 def test_a_bad_marker_is_one_line_without_a_traceback(pytester, marker, says):
@@ -58,6 +61,7 @@ def test_a_bad_marker_is_one_line_without_a_traceback(pytester, marker, says):
     lines = [line for line in out.splitlines() if says in line]
     assert lines, out
     assert "Traceback" not in out and "def " not in out.replace("def test_it", ""), out  # no source shown
+    assert "During handling" not in out, out  # nor a chained exception
 
 
 def test_a_missing_bench_on_the_command_line_is_one_line(pytester):
