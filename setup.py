@@ -33,6 +33,10 @@ class BuildPyWithShim(build_py):
     """build_py, then ``make -C shim`` and the library into the package."""
 
     def run(self) -> None:
+        if not getattr(self, "editable_mode", False):
+            # setuptools keeps build/lib* between builds: a module renamed or deleted since the
+            # last `pip wheel .` in this checkout would ride along into the new wheel
+            shutil.rmtree(self.build_lib, ignore_errors=True)
         super().run()
         if getattr(self, "editable_mode", False):
             return

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+STALE = "zz_stale_from_an_earlier_build.py"
 
 
 def _run(argv: list[str], cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -30,6 +31,11 @@ def installed(tmp_path_factory) -> tuple[Path, Path, Path]:
     """(the wheel, the fresh venv's sonarhil script, a working directory outside the checkout)."""
     tmp = tmp_path_factory.mktemp("wheel")
     dist = tmp / "dist"
+    # a module left in the checkout's build/ by an earlier build (since renamed or deleted) must
+    # not ride along into this wheel (found in review: setuptools keeps build/lib between builds)
+    stale = REPO / "build" / f"lib.{sysconfig.get_platform()}-{sys.implementation.cache_tag}" / "sonarhil"
+    stale.mkdir(parents=True, exist_ok=True)
+    (stale / STALE).write_text("raise SystemExit('a stale module from an earlier build')\n")
     built = _run(
         [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(dist), str(REPO)],
         cwd=tmp,
@@ -58,6 +64,7 @@ def test_the_wheel_is_a_platform_wheel_with_the_shim_inside(installed):
     assert wheel.name.endswith("-py3-none-linux_x86_64.whl") or "-py3-none-linux_" in wheel.name
     names = zipfile.ZipFile(wheel).namelist()
     assert "emulators/ports/libsonarhil_preload.so" in names
+    assert f"sonarhil/{STALE}" not in names
     assert not any(n.startswith(("tests/", "traces/", "shim/")) for n in names)
 
 
