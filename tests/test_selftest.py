@@ -138,3 +138,17 @@ def test_the_terminal_prompt_says_the_set_up_and_takes_enter_as_yes(monkeypatch,
     monkeypatch.setattr("builtins.input", fake_input)
     assert targets.ask("turn the compass") is confirmed
     assert "set-up needed: turn the compass" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("device", ["adns3080", "cmps03", "tic"])
+def test_a_device_the_bench_leaves_out_is_not_run_on_the_emulators_not_failed(device):
+    """Found in review: --write-bench writes `[devices] adns3080 = false` for a device whose checks
+    did not run (no --spi, or no spidev module), and `selftest --bench` that file then failed the
+    four ADNS-3080 checks ("ValueError: no SPI device 'adns3080' on this rig"), exit 1. A device
+    the bench does not have has nothing to check: its checks are "not run" and say why."""
+    outcomes = run_checks(EmulatorTarget({"devices": {device: False}}), all_checks())
+    mine = {k: o for k, o in outcomes.items() if k.split("/")[0] == device}
+    assert mine and all(o.status == "not run" for o in mine.values()), mine
+    assert all(f"[devices] {device} = false" in o.detail for o in mine.values())
+    others = {k: o.status for k, o in outcomes.items() if k.split("/")[0] != device}
+    assert set(others.values()) == {"pass"}, others

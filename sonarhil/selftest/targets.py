@@ -101,6 +101,7 @@ class EmulatorTarget(Target):
         super().__init__(target_cm=self.bench.target_cm)
         self.rig: Any = None
         self._cache: dict[str, Any] = {}
+        self._absent: str | None = None  # why the current check's device is not on the bench
 
     def _rig_bench(self) -> Any:
         """The bench with rangers on both buses (its SRF02 decisions apply to both)."""
@@ -127,6 +128,8 @@ class EmulatorTarget(Target):
         )
         self.clock = self.rig.clock
         self._cache = {}
+        left_out = check.device in ("cmps03", "tic", "adns3080") and not getattr(self.bench.options, check.device)
+        self._absent = f"the bench leaves the {check.device} out ([devices] {check.device} = false)" if left_out else None
 
     def end(self) -> None:
         if self.rig is not None:
@@ -134,6 +137,8 @@ class EmulatorTarget(Target):
             self.rig = None
 
     def _port(self, key: str, make: Callable[[], Any]) -> Any:
+        if self._absent is not None:  # nothing to check: not a fail of the emulator
+            raise NotRun(self._absent)
         if key not in self._cache:
             self._cache[key] = make()
         return self._cache[key]
