@@ -128,8 +128,9 @@ class EmulatorTarget(Target):
         )
         self.clock = self.rig.clock
         self._cache = {}
-        left_out = check.device in ("cmps03", "tic", "adns3080") and not getattr(self.bench.options, check.device)
-        self._absent = f"the bench leaves the {check.device} out ([devices] {check.device} = false)" if left_out else None
+        self._absent = None
+        if check.device in ("cmps03", "tic", "adns3080") and not getattr(self.bench.options, check.device):
+            self._absent = f"the bench leaves the {check.device} out ([devices] {check.device} = false)"
 
     def end(self) -> None:
         if self.rig is not None:
