@@ -66,8 +66,10 @@ def test_busy_65ms(target: Any) -> None:
     with the fixed window (the byte itself takes 1.1 ms more, more than the receiver's decision
     point can take off), at most 70 ms plus that byte plus the port's latency."""
     port = _port(target)
+    # the frames end no sooner than two frame times after the write began; timing from there, not
+    # from flush()'s return, a host descheduled after its command left cannot shorten the window
+    t0 = target.clock.now_ns() + len(srf02.encode_command(0, srf02.REAL_RANGE_CM_AUTO)) * BYTE_NS
     send(port, srf02.REAL_RANGE_CM_AUTO)
-    t0 = target.clock.now_ns()
     first = port.read(1)
     t1 = target.clock.now_ns()
     port.read(1)

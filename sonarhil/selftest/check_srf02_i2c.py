@@ -39,7 +39,11 @@ def test_registers(target: Any) -> None:
 @check("srf02-i2c", "65 ms busy (polling register 0)", "SRF02-TIMING-2", "SRF02-I2C-5")
 def test_busy_65ms(target: Any) -> None:
     bus = _bus(target)
-    t0 = start(target, bus)
+    # timed from when the write began, not from its return: a host descheduled after the
+    # transaction must not take that delay off the part's window (a correct part failing under
+    # load); the write's own wire time (0.3 ms at 100 kHz) is the price
+    t0 = int(target.clock.now_ns())
+    start(target, bus)
     ready = None
     while target.clock.now_ns() - t0 < 2 * srf02.READY_NS:
         try:
