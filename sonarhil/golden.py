@@ -8,6 +8,7 @@ sonarhil golden --update [NAME...]      re-record on purpose (then review `git d
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from conformance import (
     golden,
@@ -57,4 +58,6 @@ def run(args: argparse.Namespace) -> int:
             "the golden traces belong to a source checkout (traces/ beside pyproject.toml), and this sonarhil "
             f"is an installed copy ({golden.DEFAULT_DIR.parent}); run it in a checkout, or give --dir DIR"
         )
+    if args.dir is not None and not args.update and not args.list and not Path(args.dir).is_dir():
+        raise ValueError(f"--dir {args.dir}: no such directory (of golden traces to check)")
     return golden.run(args)
