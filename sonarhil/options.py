@@ -95,6 +95,9 @@ The bench file (--bench FILE) is a TOML file; every key is optional:
                              "ack" and read 0xFF
   busy = "fixed"             ranging time: the "fixed" 65 ms window (as the part does) or "echo"
                              (ends with the echo)
+  busy_ms = 65.0             every ranging exactly this long, 0.001..70 ms (default: none, busy
+                             decides; selftest --write-bench writes what a part did)
+  version = 6                the software version get version and register 0 report, 1..254
   [devices]                  cmps03, tic, adns3080 = true or false (default: all true)
   [i2c]
   path = "/dev/i2c-1"        the emulated i2c-dev node (its N is {{i2c_bus}})

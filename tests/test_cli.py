@@ -144,6 +144,7 @@ def test_serve_and_exec_help_show_defaults_and_describe_the_bench_file(capsys, c
     assert "(default: the bench file's target_cm, else 100)" in flat
     assert "(default: no trace)" in flat
     for key in ("seed =", "target_cm =", "timeout_ms =", "[srf02]", "mode =", "addresses =", "i2c_busy =", "busy =",
+                "busy_ms =", "version =",  # found in review: selftest --write-bench writes them
                 "[devices]", "[i2c]", "path =", "bus_hz =", "[spi]", "[faults.<target>]"):  # fmt: skip
         assert key in text, key
 
