@@ -29,7 +29,7 @@ tests' traces are kept).
 from __future__ import annotations
 
 import re
-from collections.abc import Generator, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -86,18 +86,68 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 def _settings(node: pytest.Item) -> dict[str, Any]:
-    import pytest
-
+    """The marker's keywords; a ValueError naming what is wrong."""
     marker = node.get_closest_marker(MARKER)
     if marker is None:
         return {}
     if marker.args:
-        raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
+        raise ValueError(f"@pytest.mark.sonarhil takes keywords only ({', '.join(MARKER_KEYS)})")
     unknown = sorted(set(marker.kwargs) - set(MARKER_KEYS))
     if unknown:
         known, bad = ", ".join(MARKER_KEYS), ", ".join(unknown)
-        raise pytest.UsageError(f"{node.nodeid}: @pytest.mark.sonarhil: unknown keyword(s) {bad}; known: {known}")
+        raise ValueError(f"@pytest.mark.sonarhil: unknown keyword(s) {bad}; known: {known}")
     return dict(marker.kwargs)
+
+
+def _rule_names(settings: dict[str, Any]) -> list[str] | None:
+    rules = settings.get("rules")
+    return [rules] if isinstance(rules, str) else rules
+
+
+def _check_marker(settings: dict[str, Any]) -> None:
+    """``fail_on``, ``rules`` and ``seed`` as the rules and bench files take them (their own
+    messages); a ValueError naming what is wrong."""
+    from emulators.bench import check_bench
+    from sonarhil.testing import judge
+
+    rules = settings.get("rules")
+    if rules is not None and not (
+        isinstance(rules, str) or (isinstance(rules, (list, tuple)) and all(isinstance(r, str) for r in rules))
+    ):
+        raise ValueError(f"rules must be a rule name or a list of them, got {rules!r}")
+    judge([], fail_on=settings.get("fail_on", "error"), rules=_rule_names(settings))
+    if settings.get("seed") is not None:
+        check_bench({"seed": settings["seed"]}, "@pytest.mark.sonarhil")
+
+
+def _checked_settings(request: pytest.FixtureRequest) -> dict[str, Any]:
+    """The marker's settings, checked at set-up: a mistake is the test's one-line error before
+    its body runs, never a "finding" noticed afterwards (where a test failing for its own
+    reason would hide it)."""
+    import pytest
+
+    try:
+        settings = _settings(request.node)
+        _check_marker(settings)
+    except ValueError as exc:  # (a BenchError too) failed outside the handler: no chained traceback
+        text = str(exc)
+    else:
+        return settings
+    pytest.fail(text if text.startswith("@pytest.mark") else f"@pytest.mark.sonarhil: {text}", pytrace=False)
+
+
+def _built(make: Callable[[], Any]) -> Any:
+    """``make()``; a bench or scenario that cannot be used is the config reader's one line, no
+    traceback (failed outside the handler, so no chained one either)."""
+    import pytest
+
+    from emulators.config import ConfigError
+
+    try:
+        return make()
+    except ConfigError as exc:
+        text = f"sonarhil: {exc}"
+    pytest.fail(text, pytrace=False)
 
 
 def _trace_path(request: pytest.FixtureRequest, kind: str) -> Path:
@@ -117,9 +167,7 @@ def _judge(item: pytest.Item, used: list[_Used]) -> tuple[list[str], list[str]]:
 
     settings = _settings(item)
     fail_on = settings.get("fail_on", "error")
-    rules = settings.get("rules")
-    if isinstance(rules, str):
-        rules = [rules]
+    rules = _rule_names(settings)
     every: list[str] = []
     failing: list[str] = []
     for u in used:
@@ -152,16 +200,18 @@ def _make_plugin() -> object:
             """The bench's devices in virtual time for this test (`sonarhil.testing.VirtualRig`)."""
             from sonarhil.testing import VirtualRig
 
-            settings = _settings(request.node)
+            settings = _checked_settings(request)
             bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
             scenario = settings.get("scenario", request.config.getoption("sonarhil_scenario"))
             path = _trace_path(request, "rig")
-            rig = VirtualRig(
-                bench,
-                scenario=scenario,
-                seed=settings.get("seed"),
-                trace_path=path,
-                header={"command": "pytest", "test": request.node.nodeid},
+            rig = _built(
+                lambda: VirtualRig(
+                    bench,
+                    scenario=scenario,
+                    seed=settings.get("seed"),
+                    trace_path=path,
+                    header={"command": "pytest", "test": request.node.nodeid},
+                )
             )
             used = register(request, rig, path)
             try:
@@ -174,15 +224,13 @@ def _make_plugin() -> object:
             """The bench's devices in real time behind ptys and the shim (`sonarhil.testing.ServedDevices`)."""
             from sonarhil.testing import ServedDevices
 
-            settings = _settings(request.node)
+            settings = _checked_settings(request)
             if settings.get("scenario") is not None:
-                raise pytest.UsageError(
-                    f"{request.node.nodeid}: sonarhil_served serves a bench; a scenario needs sonarhil_rig"
-                )
+                pytest.fail("sonarhil_served serves a bench; a scenario needs sonarhil_rig", pytrace=False)
             bench = settings.get("bench", request.config.getoption("sonarhil_bench"))
             path = _trace_path(request, "served")
             header = {"command": "pytest", "test": request.node.nodeid}
-            served = ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header)
+            served = _built(lambda: ServedDevices(bench, seed=settings.get("seed"), trace_path=path, header=header))
             used = register(request, served, path)
             try:
                 yield served
@@ -200,7 +248,7 @@ def _make_plugin() -> object:
             if report.when == "call" and item.get_closest_marker(MARKER) is not None:
                 try:
                     every, failing = _judge(item, used)
-                except ValueError as exc:  # an unknown rule or fail_on
+                except ValueError as exc:  # refused at set-up already (_checked_settings); a rule's own error
                     every, failing = [], [f"@pytest.mark.sonarhil: {exc}"]
                 if failing and report.passed:
                     report.outcome = "failed"

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sonarhil.options import HelpFormatter
+from sonarhil.options import HelpFormatter, check_report_path
 from sonarhil.selftest.targets import NEEDS, SETUP_HINT
 
 DESCRIPTION = """\
@@ -95,11 +95,14 @@ def run(args: argparse.Namespace) -> int:
     from sonarhil.selftest.targets import EmulatorTarget
 
     if args.target_cm is not None and not 0 < args.target_cm <= 1000:
-        raise ValueError(f"--target-cm must be a distance 0..1000 cm, got {args.target_cm:g}")
+        raise ValueError(f"--target-cm must be a distance above 0 and at most 1000 cm, got {args.target_cm:g}")
     checks = [c for c in all_checks() if not args.device or c.device in args.device]
     hardware = _hardware(args)
     if args.write_bench and hardware is None:
         raise ValueError("--write-bench needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
+    check_report_path("--write-bench", args.write_bench)  # before a session that may take minutes
+    if args.no_emulator and hardware is None:  # else nothing runs and an empty table "passes"
+        raise ValueError("--no-emulator needs a hardware run (--port, --tic-port, --i2c-bus or --spi)")
     if hardware is not None:
         hardware.open_all()  # a wrong path is a usage error, before anything runs
     columns: dict[str, Any] = {}
