@@ -429,7 +429,8 @@ def figure_title(report: dict[str, Any], methods: Sequence[str]) -> str:
     status = "" if report.get("status", "complete") == "complete" else f" ({report['status']})"
     return (
         f"{report.get('scenario', '?')}: {' and '.join(methods)} map{'s' if len(methods) > 1 else ''}, "
-        f"seed {report.get('seed', '?')}, {report.get('stops', 0)} stops{status}, cell {report.get('cell_cm', 0):g} cm"
+        f"seed {report.get('seed', '?')}, {_count(report.get('stops', 0), 'stop')}{status}, "
+        f"cell {report.get('cell_cm', 0):g} cm"
     )
 
 
@@ -495,3 +496,8 @@ def write_outputs(
     _atomic(outdir / "report.json", lambda tmp: tmp.write_text(json.dumps(report, indent=2) + "\n"))
     written.append("report.json")
     return written
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 stop``, ``3 stops``: a count with its noun."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"

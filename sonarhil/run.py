@@ -326,7 +326,8 @@ def run(args: argparse.Namespace) -> int:
             )
     r = evaluation.report
     print(
-        f"{r['scenario']}: {r['stops']} stops{'' if status == 'complete' else ' (interrupted)'}, method {r['method']}, "
+        f"{r['scenario']}: {r['stops']} stop{'' if r['stops'] == 1 else 's'}"
+        f"{'' if status == 'complete' else ' (interrupted)'}, method {r['method']}, "
         f"walls precision {r['walls']['precision']:.2f} recall {r['walls']['recall']:.2f}, "
         f"free IoU {r['free']['iou']:.2f}, quality score {r['quality']['score']:.2f}, "
         f"pose error mean {r['pose']['mean_err_cm']:.1f} cm "

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import sys
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -356,8 +355,4 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        return int(args.verb(args))
-    except BrokenPipeError:  # `sonarhil trace show big.jsonl | head`
-        sys.stderr.close()
-        return 0
+    return int(args.verb(args))  # `| head`: sonarhil.cli ends a closed pipe quietly (141)

@@ -422,3 +422,20 @@ def test_an_unexpected_exception_from_the_console_script_has_no_traceback(tmp_pa
     assert (
         out.stderr == "sonarhil check: error: KeyError: 'rules' (unexpected; set SONARHIL_DEBUG=1 for the traceback)\n"
     )
+
+
+def test_a_reader_that_closes_the_pipe_ends_the_command_quietly_with_141(tmp_path):
+    """``sonarhil trace show T | head -1``: the writer stops as shell tools do (128 + SIGPIPE),
+    without a Broken pipe error line. The listing of a one-stop run is far beyond a pipe's buffer."""
+    out = tmp_path / "run"
+    assert cli.main(["run", "paper-fig3", "--stops", "1", "--no-calibrate", "--no-progress", "--out", str(out)]) == 0
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sonarhil", "trace", "show", str(out / "trace.jsonl")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.readline()
+    proc.stdout.close()
+    assert proc.wait(timeout=60) == 141
+    assert proc.stderr.read() == b""

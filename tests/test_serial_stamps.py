@@ -76,10 +76,16 @@ def test_a_correct_driver_waiting_70ms_is_not_flagged_under_the_shim_when_its_by
     t1, t2, reply = run_driver(server.client_env(), bridge.path)
     writes = host_writes(trace.events)
     assert [e["data"] for e in writes] == ["0051", "005e"]
-    epoch = time.monotonic_ns() - bridge.endpoint.clock.now_ns()
+    # the clock's epoch on CLOCK_MONOTONIC, bracketed by two reads (a preemption between
+    # them widens the bracket instead of shifting the answer)
+    before = time.monotonic_ns()
+    now = bridge.endpoint.clock.now_ns()
+    after = time.monotonic_ns()
+    epoch_lo, epoch_hi = before - now, after - now
     # the trace's times are the program's write() calls (the shim stamps before it sends)
-    assert 0 <= writes[0]["t_ns"] - (t1 - epoch) < 2_000_000
-    assert 0 <= writes[1]["t_ns"] - (t2 - epoch) < 2_000_000
+    for write, t_host in ((writes[0], t1), (writes[1], t2)):
+        assert write["t_ns"] - (t_host - epoch_hi) >= 0
+        assert write["t_ns"] - (t_host - epoch_lo) < 2_000_000
     assert writes[1]["t_ns"] - writes[0]["t_ns"] >= 70_000_000
     assert len(reply) == 2 and bridge.stamped_bytes == 4
     assert not srf02_findings(trace.events)
