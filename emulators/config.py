@@ -776,11 +776,13 @@ class ScenarioFile(_Model):
 
 # --- fault plans (docs/faults.md) ---
 
-SERIAL_FAULTS = ("drop", "corrupt", "duplicate", "delay")
-I2C_FAULTS = ("nak", "busy", "corrupt")
-ALL_FAULTS = tuple(dict.fromkeys(SERIAL_FAULTS + I2C_FAULTS))
+SERIAL_FAULTS = ("drop", "corrupt", "duplicate", "delay", "truncate", "noise", "reopen", "reset")
+I2C_FAULTS = ("nak", "busy", "corrupt", "drop", "duplicate", "truncate", "reset")
+SPI_FAULTS = ("busy", "corrupt", "drop", "duplicate", "truncate", "reset")
+ALL_FAULTS = tuple(dict.fromkeys(SERIAL_FAULTS + I2C_FAULTS + SPI_FAULTS))
 DEFAULT_DELAY_MS = 150.0  # longer than the drivers' 100 ms reply timeout: a late reply
 DEFAULT_BUSY_MS = 150.0
+DEFAULT_REOPEN_MS = 50.0  # a port closed and reopened: the line is dead this long
 MAX_FAULT_MS = 3_600_000.0  # a delay or busy spell of at most an hour
 MAX_AT_MS = 1e10  # a scheduled time within 115 days (and int64 nanoseconds)
 Probability = _float(0.0, 1.0)
@@ -792,6 +794,7 @@ class ScheduledFile(_Model):
     at: _int(1, INT64_MAX) | None = None
     at_ms: _float(0.0, MAX_AT_MS) | None = None
     bit: _int(0, 7) | None = None
+    keep: _int(0, 1_000_000) | None = None  # truncate: how many bytes of the reply get through
 
 
 class FaultPlanFile(_Model):
@@ -802,8 +805,13 @@ class FaultPlanFile(_Model):
     delay: Probability | None = None
     nak: Probability | None = None
     busy: Probability | None = None
+    truncate: Probability | None = None
+    noise: Probability | None = None
+    reopen: Probability | None = None
+    reset: Probability | None = None
     delay_ms: FaultMs = DEFAULT_DELAY_MS
     busy_ms: FaultMs = DEFAULT_BUSY_MS
+    reopen_ms: FaultMs = DEFAULT_REOPEN_MS
     schedule: Annotated[list[ScheduledFile], msgspec.Meta(max_length=100_000)] = []
 
 

@@ -17,7 +17,7 @@ from emulators.config import BenchError
         # in I2C mode the ranger is srf02@0xe0 on the I2C bus: there is no serial "srf02" endpoint
         ('[srf02]\nmode = "i2c"\n\n[faults.srf02]\ndrop = 0.05\n', ":4: faults.srf02:", "'srf02@0xe0'"),
         # drop is a serial fault; the I2C ranger takes nak/busy/corrupt
-        ('[srf02]\nmode = "i2c"\n\n[faults."srf02@0xe0"]\ndrop = 0.05\n', ':4: faults."srf02@0xe0":', "do not apply"),
+        ('[srf02]\nmode = "i2c"\n\n[faults."srf02@0xe0"]\nnoise = 0.05\n', ':4: faults."srf02@0xe0":', "do not apply"),
         ('[srf02]\ni2c_busy = "ack"\n', ":2: srf02.i2c_busy:", "i2c mode only"),
     ],
 )

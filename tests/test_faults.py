@@ -174,8 +174,8 @@ def test_bad_plans_are_refused_naming_the_field(table, field):
 def test_a_fault_that_does_not_apply_to_the_bus_is_refused():
     with pytest.raises(FaultPlanError, match="nak"):
         FaultySerial(Echo(), {"nak": 0.5})
-    with pytest.raises(FaultPlanError, match="duplicate"):
-        FaultyI2C(Registers(), {"schedule": [{"fault": "duplicate", "at": 1}]})
+    with pytest.raises(FaultPlanError, match="noise"):
+        FaultyI2C(Registers(), {"schedule": [{"fault": "noise", "at": 1}]})
 
 
 def test_plans_from_toml():
@@ -214,7 +214,7 @@ def test_rig_option_wraps_targets_and_refuses_unknown_ones():
     with pytest.raises(FaultPlanError, match="no such serial endpoint.*known"):
         build_rig(VirtualClock(), None, options={"faults": {"sonar": {"drop": 0.1}}})
     with pytest.raises(FaultPlanError, match="do not apply"):
-        build_rig(VirtualClock(), None, options={"faults": {"cmps03": {"drop": 0.1}}})
+        build_rig(VirtualClock(), None, options={"faults": {"cmps03": {"noise": 0.1}}})
     with pytest.raises(FaultPlanError, match="already has a plan"):  # one device named twice
         build_rig(VirtualClock(), None, options={"faults": {"cmps03": {"nak": 0.1}, "i2c@0x60": {"busy": 0.1}}})
 
