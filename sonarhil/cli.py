@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "exec": "execute",
     "check": "check",
     "golden": "golden",
+    "fuzz": "fuzz",
 }
 
 DESCRIPTION = """\

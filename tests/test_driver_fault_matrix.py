@@ -8,14 +8,12 @@ Each cell: fault rate 0.3 on the device's I2C address, N calls, in virtual time.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import pytest
 
 from emulators.buses.i2c import I2CBus
 from emulators.clock import VirtualClock
 from emulators.devices.cmps03 import CMPS03, CMPS03Config
-from emulators.devices.sources import FixedHeading, Ping
+from emulators.devices.sources import FixedHeading
 from emulators.devices.srf02 import SRF02I2C, SRF02Config
 from emulators.devices.tic import TicController, TicI2C
 from emulators.faults import FaultyI2C
@@ -23,6 +21,7 @@ from emulators.ports.smbus import VirtualSMBus
 from mapper.drivers.cmps03 import CMPS03BadReply, CMPS03Driver, CMPS03NoDevice
 from mapper.drivers.srf02 import SRF02BadReply, SRF02I2CDriver, SRF02NoDevice, SRF02Timeout
 from mapper.drivers.tic import TicBadReply, TicI2CDriver, TicTimeout
+from sonarhil.fuzz_drivers import Stepping  # a different distance every ping, remembered
 
 N = 60
 RATE = 0.3
@@ -114,18 +113,6 @@ P_REACH_PER_MS = 500_000_000 // 10_000_000  # the Tic's speed limit: steps a ms
 
 
 # -- SRF02 in I2C mode --------------------------------------------------------------------
-@dataclass
-class Stepping:
-    """A different distance every ping (so a stale result shows), remembered."""
-
-    pings: list[float] = field(default_factory=list)
-
-    def ping(self, t_ns: int) -> Ping:
-        d = 60.0 + 17.0 * (len(self.pings) % 7)
-        self.pings.append(d)
-        return Ping(d, {"true_cm": d})
-
-
 @pytest.mark.parametrize("fault", I2C_FAULTS)
 @pytest.mark.parametrize("policy", ["nak", "ack"])
 def test_srf02_i2c_polling_driver_under_faults(fault: str, policy: str) -> None:

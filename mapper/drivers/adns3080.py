@@ -10,7 +10,9 @@ transfer. Counts are accumulated in
 ``total_counts``. An overflowed report (OVF) means the part lost path data (its 8-bit
 delta buffers were full); the lost counts cannot be read back, so the driver counts the
 report in ``overflows`` and the caller must poll faster. After a burst the driver keeps
-NCS high for tBEXIT before the next access.
+NCS high for tBEXIT before the next access. A Motion byte with reserved bits set (0xFF from
+a MISO stuck high, another register's value from a part out of step) raises
+`ADNS3080BadReply` before any count is taken.
 """
 
 from __future__ import annotations
@@ -27,6 +29,16 @@ class ADNS3080Error(Exception):
 
 class ADNS3080BadProduct(ADNS3080Error):
     """Product_ID / Inverse_Product_ID are not 0x17 / 0xE8: wrong part, wiring or SPI mode."""
+
+
+class ADNS3080BadReply(ADNS3080Error):
+    """A Motion byte the part cannot send: reserved bits set (docs/devices/adns3080.md
+    ADNS-MOT-1 defines bits 7, 4 and 0 only). A MISO line stuck high reads 0xFF, and a part
+    out of step with the driver answers another register; either would be taken for motion."""
+
+
+# the bits Motion (0x02) defines: MOT, OVF, the resolution (docs/devices/adns3080.md ADNS-MOT-1)
+_MOTION_DEFINED = P.MOTION_MOT | P.MOTION_OVF | P.MOTION_RES
 
 
 class ADNS3080Driver:
@@ -100,7 +112,10 @@ class ADNS3080Driver:
             raise ADNS3080BadProduct(
                 f"ADNS-3080 not found: Product_ID {pid:#04x} (want 0x17), Inverse_Product_ID {inv:#04x} (want 0xe8)"
             )
-        return self.read_register(P.REVISION_ID)
+        rev = self.read_register(P.REVISION_ID)
+        if rev == 0xFF:  # what a MISO line stuck high (released) reads, as on the CMPS03
+            raise ADNS3080BadReply("ADNS-3080 Revision_ID 0xff: a MISO line stuck high, not a revision")
+        return rev
 
     def set_resolution(self, cpi: int) -> None:
         if cpi not in P.RESOLUTIONS_CPI:
@@ -118,6 +133,10 @@ class ADNS3080Driver:
     # -- motion ------------------------------------------------------------------------
     def _collect(self, read_once: Any) -> tuple[int, int, int, bool]:
         motion, dx, dy, squal = read_once()
+        if motion & ~_MOTION_DEFINED & 0xFF:
+            raise ADNS3080BadReply(
+                f"ADNS-3080 Motion {motion:#04x} has reserved bits set: a stuck MISO or a part out of step"
+            )
         overflow = bool(motion & P.MOTION_OVF)  # path data was lost; reading again cannot bring it back
         self.overflows += int(overflow)
         self.total_counts[0] += dx

@@ -1,0 +1,179 @@
+"""One run of an unmodified program against the served emulators under a fault schedule.
+
+`ExternalTarget(schedule, run_dir)` serves the bench's rig in real time as ``sonarhil
+exec`` does (its own ptys, its own shim socket: runs in parallel never share anything),
+with the schedule's plans on the device's fault targets (replacing the bench's own plan
+for a target the schedule names), runs the command with the shim's environment, and
+judges the run. It fails when:
+
+- the program exits non-zero or is killed by a signal;
+- it is still running after ``timeout_s`` (a hang: it is killed, with its process group);
+- a conformance rule of severity error has a finding in the run's trace (the
+  ``no-injected-faults`` rule is left out: the faults are what the campaign injects);
+- it reports a reading that differs from what the device presented, when this install has
+  the readings check of ``sonarhil conform`` (see `readings_findings`).
+
+The run directory gets ``trace.jsonl``, ``stdout.txt``, ``stderr.txt`` and ``bench.toml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from conformance.fuzz import Outcome
+from conformance.rules import RULES, check_trace
+from emulators.bench import Bench, load_bench, resolve
+from emulators.faults import FaultSchedule, injected_faults
+from emulators.served import ServedRig
+from protocol.trace import TraceFormatError, read_trace
+
+EXCLUDED_RULES = ("no-injected-faults",)
+TAIL_CHARS = 2000
+
+
+def severity(finding: dict[str, Any]) -> str:
+    """A finding's severity; rules that predate severities count as errors."""
+    return str(finding.get("severity") or "error")
+
+
+def readings_findings(events: Sequence[dict[str, Any]], readings: list[dict[str, Any]]) -> list[dict[str, Any]] | None:
+    """The readings criterion: each ``{"device": ..., "value": ..., "unit": ...}`` line the
+    program printed, judged against what the device presented, by ``sonarhil conform``'s
+    `conformance.readings.check_readings`. That module comes with the conformance command;
+    an install without it has no readings criterion, and this returns None (the run's
+    summary then says the criterion was off) instead of guessing what a device presented."""
+    try:
+        from conformance.readings import check_readings  # type: ignore[import-not-found,unused-ignore]
+    except ImportError:
+        return None
+    return [f.as_dict() for f in check_readings(events, readings)]
+
+
+def parse_readings(stdout: str) -> list[dict[str, Any]]:
+    """The JSON lines with a ``device`` key in a program's output (other lines are its own)."""
+    out = []
+    for line in stdout.splitlines():
+        line = line.strip()
+        if not line.startswith("{"):
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(obj, dict) and "device" in obj:
+            out.append(obj)
+    return out
+
+
+@dataclass(frozen=True)
+class ExternalTarget:
+    """``command`` run against the bench (``bench_text``: a bench file's TOML, kept whole so a
+    reproduction file rebuilds the same rig anywhere). ``expand(arg, placeholders)`` fills in
+    ``{srf02_tty}`` and the other placeholders as ``sonarhil exec`` does."""
+
+    command: tuple[str, ...]
+    device: str
+    expand: Callable[[str, dict[str, str]], str]
+    bench_text: str = ""
+    bench_name: str = ""
+    seed: int | None = None
+    target_cm: float | None = None
+    timeout_s: float = 30.0
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": "program",
+            "command": list(self.command),
+            "device": self.device,
+            "bench": {"name": self.bench_name, "text": self.bench_text},
+            "seed": self.seed,
+            "target_cm": self.target_cm,
+            "timeout_s": self.timeout_s,
+        }
+
+    def bench(self, run_dir: Path, schedule: FaultSchedule) -> Bench:
+        path = run_dir / "bench.toml"
+        path.write_text(self.bench_text, encoding="utf-8")
+        bench = resolve(load_bench(path), seed=self.seed, target_cm=self.target_cm)
+        faults = {**bench.options.faults, **schedule.plans}
+        return dataclasses.replace(bench, options=msgspec.structs.replace(bench.options, faults=faults))
+
+    def __call__(self, schedule: FaultSchedule, run_dir: Path) -> Outcome:
+        started = time.monotonic()
+        bench = self.bench(run_dir, schedule)
+        trace_path = run_dir / "trace.jsonl"
+        header = {"command": "fuzz", "argv": list(self.command), "schedule": schedule.as_dict()}
+        reasons: list[str] = []
+        detail: dict[str, Any] = {}
+        with (
+            ServedRig(bench, header, trace_path=trace_path, client=True) as served,
+            open(run_dir / "stdout.txt", "wb") as out,
+            open(run_dir / "stderr.txt", "wb") as err,
+        ):
+            argv = [self.expand(a, served.placeholders) for a in self.command]
+            status = _run(argv, served.client_env(), out, err, self.timeout_s)
+        detail["status"] = status
+        if status is None:
+            reasons.append(f"hang: still running after {self.timeout_s:g} s (killed)")
+        elif status < 0:
+            reasons.append(f"crash: killed by signal {-status} ({signal.Signals(-status).name})")
+        elif status != 0:
+            reasons.append(f"exit status {status}")
+        stdout = (run_dir / "stdout.txt").read_text(encoding="utf-8", errors="replace")
+        detail["stdout_tail"] = stdout[-TAIL_CHARS:]
+        detail["stderr_tail"] = (run_dir / "stderr.txt").read_text(encoding="utf-8", errors="replace")[-TAIL_CHARS:]
+        events = _events(trace_path, reasons)
+        findings = [f.as_dict() for f in check_trace(events, [r for r in RULES if r not in EXCLUDED_RULES])]
+        errors = [f for f in findings if severity(f) == "error"]
+        detail["findings"] = findings
+        reasons += [
+            f"rule {f['rule']} (error) at {f['t_ns'] / 1e6:.3f} ms on {f['port']}: {f['message']}" for f in errors
+        ]
+        readings = parse_readings(stdout)
+        judged = readings_findings(events, readings)
+        detail["readings"] = {"reported": len(readings), "checked": judged is not None}
+        for f in judged or []:
+            reasons.append(f"reading: {f.get('message', f)}")
+        return Outcome(
+            bool(reasons), reasons, len(injected_faults(events)), time.monotonic() - started, str(trace_path), detail
+        )
+
+
+def _run(argv: list[str], env: dict[str, str], out: Any, err: Any, timeout_s: float) -> int | None:
+    """The program's exit status (negative: killed by that signal), or None after a hang;
+    127/126 as a shell says for a program not found / not executable."""
+    try:
+        proc = subprocess.Popen(argv, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True)
+    except OSError as exc:
+        err.write(f"sonarhil fuzz: {argv[0]}: {exc.strerror or exc}\n".encode())
+        return 127 if isinstance(exc, FileNotFoundError) else 126
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return None
+    finally:
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)  # the program we started and its children
+            except ProcessLookupError:
+                pass
+            proc.wait()
+
+
+def _events(path: Path, reasons: list[str]) -> list[dict[str, Any]]:
+    try:
+        return read_trace(path).events
+    except (OSError, TraceFormatError) as exc:
+        reasons.append(f"the run's trace cannot be read: {exc}")
+        return []

@@ -1,0 +1,12 @@
+"""The tic-i2c host driver under drawn fault schedules, as a state machine in virtual time
+(tests/driver_fault_machine.py; the judgement is sonarhil/fuzz_drivers.py's, the same as
+`sonarhil fuzz --device` without a command)."""
+
+from hypothesis import settings
+
+from driver_fault_machine import machine_for
+from examples_budget import examples
+
+Machine = machine_for("tic-i2c")
+Machine.TestCase.settings = settings(max_examples=examples(40), stateful_step_count=12)
+TestTicI2cUnderFaults = Machine.TestCase
