@@ -32,40 +32,43 @@ __all__ = ["DaskExampleDatabase", "DaskExecutor", "dask_executor"]
 
 
 class DaskExampleDatabase(ExampleDatabase):
-    """Hypothesis's examples on the Dask scheduler: for each key, a `distributed.Variable`
-    holding the hex of its values, updated under a `distributed.Lock`. Picklable (it holds
-    only a name prefix): it travels with each chunk and finds the worker's client there."""
+    """Hypothesis's examples on the Dask scheduler: one `distributed.Variable` holding
+    ``{key hex: [value hex, ...]}``, updated under a `distributed.Lock`. `create` starts it
+    empty, from the client, before any chunk runs (a Variable read before it is set waits
+    for it). Picklable (it holds only the name): it travels with each chunk and finds the
+    worker's client there."""
 
-    def __init__(self, prefix: str = "sonarhil-fuzz-db") -> None:
+    def __init__(self, name: str = "sonarhil-fuzz-db") -> None:
         super().__init__()
-        self.prefix = prefix
+        self.name = name
+
+    @classmethod
+    def create(cls, client: Any, name: str = "sonarhil-fuzz-db") -> DaskExampleDatabase:
+        distributed.Variable(name, client=client).set({})
+        return cls(name)
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"prefix": self.prefix}
+        return {"name": self.name}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["prefix"])  # type: ignore[misc]
+        self.__init__(state["name"])  # type: ignore[misc]
 
-    def _name(self, key: bytes) -> str:
-        return f"{self.prefix}-{key.hex()}"
-
-    def _values(self, key: bytes) -> list[str]:
-        try:
-            return list(distributed.Variable(self._name(key)).get(timeout=0))
-        except TimeoutError:
-            return []
+    def _table(self) -> dict[str, list[str]]:
+        return dict(distributed.Variable(self.name).get(timeout=60))
 
     def fetch(self, key: bytes) -> Iterable[bytes]:
-        return [bytes.fromhex(v) for v in self._values(key)]
+        return [bytes.fromhex(v) for v in self._table().get(key.hex(), [])]
 
     def _update(self, key: bytes, add: bytes | None = None, remove: bytes | None = None) -> None:
-        with distributed.Lock(self._name(key) + "-lock"):
-            values = self._values(key)
+        with distributed.Lock(self.name + "-lock"):
+            table = self._table()
+            values = list(table.get(key.hex(), []))
             if remove is not None and remove.hex() in values:
                 values.remove(remove.hex())
             if add is not None and add.hex() not in values:
                 values.append(add.hex())
-            distributed.Variable(self._name(key)).set(values)
+            table[key.hex()] = values
+            distributed.Variable(self.name).set(table)
 
     def save(self, key: bytes, value: bytes) -> None:
         self._update(key, add=value)

@@ -10,16 +10,19 @@ import sys
 import tempfile
 from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from conformance.fuzz import Found, Target, read_reproduction, save_found
-from conformance.fuzz_campaign import CampaignResult, InProcess, Totals, run_campaign
-from conformance.fuzz_space import DEVICES, FuzzSpace, device_targets
 from emulators.bench import load_bench, resolve
 from emulators.faults import ALL_FAULTS, FaultSchedule
 from sonarhil.execute import expand
-from sonarhil.fuzz_drivers import DEVICE_OF, DRIVERS, HARNESSES, DriverTarget
 from sonarhil.options import HelpFormatter, bounded_float, bounded_int
+
+if TYPE_CHECKING:
+    from conformance.fuzz import Found, Target
+    from conformance.fuzz_campaign import CampaignResult, Totals
+    from conformance.fuzz_space import FuzzSpace
+
+DEVICES = ("srf02", "tic", "cmps03", "adns3080")  # conformance.fuzz_space.DEVICES (a test keeps them equal)
 
 DESCRIPTION = """\
 Run a program again and again against the emulated devices, each run under a different
@@ -130,6 +133,8 @@ def _program_target(args: argparse.Namespace, cmd: list[str], device: str, bench
 
 def target_from(desc: dict[str, Any], cmd: list[str] | None, timeout_s: float | None = None) -> Target:
     """Rebuild a reproduction file's target (``cmd``, when given, replaces its command)."""
+    from sonarhil.fuzz_drivers import HARNESSES, DriverTarget
+
     if desc.get("kind") == "driver":
         if desc.get("driver") not in HARNESSES:
             raise ValueError(f"reproduction file: unknown driver {desc.get('driver')!r}")
@@ -152,6 +157,8 @@ def target_from(desc: dict[str, Any], cmd: list[str] | None, timeout_s: float | 
 
 
 def _executor(args: argparse.Namespace) -> AbstractContextManager[Any]:
+    from conformance.fuzz_campaign import InProcess
+
     if args.cluster is None and args.workers == 1:
         return nullcontext(InProcess())
     from conformance.fuzz_cluster import dask_executor
@@ -179,6 +186,9 @@ class Progress:
 def _campaign(
     args: argparse.Namespace, target: Target, space: FuzzSpace, label: str, runs: int | None
 ) -> CampaignResult:
+    from conformance.fuzz_campaign import run_campaign
+    from sonarhil.fuzz_drivers import DriverTarget
+
     work = Path(tempfile.mkdtemp(prefix="sonarhil-fuzz-"))
     progress = Progress(label, args.quiet)
     try:
@@ -190,7 +200,7 @@ def _campaign(
             else:
                 from conformance.fuzz_cluster import DaskExampleDatabase
 
-                database = DaskExampleDatabase()
+                database = DaskExampleDatabase.create(executor.client)
                 slots = executor.slots()
             external = not isinstance(target, DriverTarget)
             result = run_campaign(
@@ -217,6 +227,8 @@ def _campaign(
 
 
 def _save(args: argparse.Namespace, found: Found, target: Target, label: str) -> None:
+    from conformance.fuzz import save_found
+
     out = Path(args.out) if not label.startswith("driver ") else Path(args.out) / label.split(" ", 1)[1]
     path = save_found(found, target, out)
     schedule = FaultSchedule.from_dict(found.schedule)
@@ -226,6 +238,8 @@ def _save(args: argparse.Namespace, found: Found, target: Target, label: str) ->
 
 
 def _replay(args: argparse.Namespace, cmd: list[str]) -> int:
+    from conformance.fuzz import read_reproduction
+
     doc = read_reproduction(args.replay)
     target = target_from(doc["target"], cmd or None, args.timeout if cmd else None)
     schedule = FaultSchedule.from_dict(doc["schedule"])
@@ -241,7 +255,18 @@ def _replay(args: argparse.Namespace, cmd: list[str]) -> int:
     return 0
 
 
+def _needs_hypothesis() -> None:
+    try:
+        import hypothesis  # noqa: F401
+    except ImportError:
+        raise ValueError("sonarhil fuzz needs Hypothesis: pip install 'sonarhil[fuzz]'") from None
+
+
 def run(args: argparse.Namespace) -> int:
+    _needs_hypothesis()
+    from conformance.fuzz_space import FuzzSpace, device_targets
+    from sonarhil.fuzz_drivers import DEVICE_OF, DRIVERS, HARNESSES, DriverTarget
+
     cmd = _command(args)
     if args.replay:
         return _replay(args, cmd)

@@ -142,3 +142,10 @@ def test_the_self_check_target_is_deterministic(tmp_path):
     assert not one.failed and one.injected == two.injected > 0 and one.detail == two.detail
     assert (tmp_path / "1" / "trace.jsonl").read_bytes() == (tmp_path / "2" / "trace.jsonl").read_bytes()
     assert json.loads((tmp_path / "1" / "trace.jsonl").read_text().splitlines()[0])["rig"] == {"fuzz": "cmps03"}
+
+
+def test_the_cli_names_the_same_devices():
+    from conformance.fuzz_space import DEVICES
+    from sonarhil import fuzz
+
+    assert fuzz.DEVICES == DEVICES

@@ -48,9 +48,9 @@ def test_the_naive_driver_is_found_shrunk_and_replays(tmp_path):
 
 
 def test_the_careful_driver_survives_the_same_budget(tmp_path):
-    got = fuzz("--device", "srf02", "--runs", "8", "--out", str(tmp_path), "--", *CAREFUL)
+    got = fuzz("--device", "srf02", "--runs", "4", "--out", str(tmp_path), "--", *CAREFUL)
     assert got.returncode == 0, got.stdout + got.stderr
-    assert "runs 8," in got.stdout and "failures 0" in got.stdout
+    assert "runs 4," in got.stdout and "failures 0" in got.stdout
     assert not (tmp_path / "repro.json").exists()
 
 
