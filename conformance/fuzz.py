@@ -23,17 +23,17 @@ import hashlib
 import json
 import shutil
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
-
-from hypothesis import HealthCheck, Phase, Verbosity, given, settings
-from hypothesis import seed as hypothesis_seed
-from hypothesis.database import DirectoryBasedExampleDatabase, ExampleDatabase
+from typing import TYPE_CHECKING, Any, Protocol
 
 from conformance.fuzz_space import FuzzSpace, schedules
 from emulators.faults import FaultSchedule
+
+if TYPE_CHECKING:
+    from hypothesis.database import ExampleDatabase
 
 FORMAT = "sonarhil-fuzz"
 VERSION = 1
@@ -104,7 +104,13 @@ def run_chunk(
     """Up to ``runs`` runs of ``target`` under drawn schedules (Hypothesis seeded with
     ``chunk_seed``); stops generating at wall time ``stop_at`` (``time.time()``), but never
     in the middle of shrinking. ``database``: an `ExampleDatabase` or a directory for one.
-    Run directories go under ``work_dir``; only the reported failure's is kept."""
+    Run directories go under ``work_dir``; only the reported failure's is kept. Hypothesis
+    (the ``fuzz`` extra) is imported here, so the rest of the module works without it."""
+    from hypothesis import HealthCheck, Phase, Verbosity, given, settings
+    from hypothesis import seed as hypothesis_seed
+    from hypothesis.database import DirectoryBasedExampleDatabase
+    from hypothesis.errors import HypothesisDeprecationWarning
+
     work = Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)
     if isinstance(database, (str, Path)):
@@ -151,7 +157,11 @@ def run_chunk(
         verbosity=Verbosity.quiet,
     )(hypothesis_seed(chunk_seed)(one_test))
     try:
-        configured()
+        with warnings.catch_warnings():
+            # on a Dask worker, the worker's own threads touch the global `random` while a
+            # schedule is drawn; Hypothesis takes that for a strategy using it (it does not)
+            warnings.simplefilter("ignore", HypothesisDeprecationWarning)
+            configured()
     except Exception:  # the failure (or Hypothesis calling it flaky): judged from `failures`
         if not failures:
             raise

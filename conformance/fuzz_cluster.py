@@ -21,12 +21,12 @@ import logging
 from collections.abc import Iterable, Iterator
 from typing import Any
 
-from hypothesis.database import ExampleDatabase
-
-try:  # an optional extra: pip install 'sonarhil[cluster]'
+try:  # optional extras: pip install 'sonarhil[cluster]'
     import distributed
+    from hypothesis.database import ExampleDatabase
 except ImportError:  # pragma: no cover - reported by `dask_executor`
     distributed = None  # type: ignore[assignment]
+    ExampleDatabase = object  # type: ignore[assignment,misc]
 
 __all__ = ["DaskExampleDatabase", "DaskExecutor", "dask_executor"]
 
@@ -105,7 +105,9 @@ def dask_executor(*, workers: int | None = None, address: str | None = None) -> 
     """A `DaskExecutor` on a new `LocalCluster` of ``workers`` processes (one thread each,
     listening on 127.0.0.1 only, no dashboard), or on the scheduler at ``address``."""
     if distributed is None:
-        raise ValueError("--workers and --cluster need Dask distributed: pip install 'sonarhil[cluster]'")
+        raise ValueError(
+            "--workers and --cluster need Dask distributed and Hypothesis: pip install 'sonarhil[cluster]'"
+        )
     if (workers is None) == (address is None):
         raise ValueError("give either a number of local workers or a cluster address")
     with contextlib.ExitStack() as stack:

@@ -7,23 +7,25 @@ one background probability (a kind at 1, 3 or 10 % per opportunity, for programs
 longer than the first opportunities), and a plan seed for the seeded choices (which bit,
 how many bytes a truncated reply keeps, which opportunities a rate hits).
 Counts rather than times: an external program in real time meets the same n-th reply
-byte on every run, so a failing schedule replays. Hypothesis shrinks a failing schedule
-by dropping entries (and the rate) and moving them earlier, which is what makes the
-result minimal.
+byte on every run, so a failing schedule replays. Hypothesis (needed only when a schedule
+is drawn: the ``fuzz`` extra) shrinks a failing schedule by dropping entries (and the
+rate) and moving them earlier, which is what makes the result minimal.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
-from hypothesis import strategies as st
 
 from emulators.clock import VirtualClock
 from emulators.faults import ALL_FAULTS, I2C_FAULTS, SERIAL_FAULTS, SPI_FAULTS, FaultPlan, FaultSchedule, Scheduled
 from emulators.rig import Rig, build_rig, rig_options
+
+if TYPE_CHECKING:
+    from hypothesis.strategies import SearchStrategy
 
 DEVICES = ("srf02", "tic", "cmps03", "adns3080")
 __all__ = ["DEVICES", "FuzzSpace", "device_targets", "schedules"]
@@ -100,8 +102,11 @@ def device_targets(device: str, options: Any = None, faults: Iterable[str] | Non
     return {t: ks for t, ks in narrowed.items() if ks}
 
 
-def _entry(target: str, kind: str, max_at: int) -> st.SearchStrategy[tuple[str, Scheduled]]:
-    at = st.integers(1, max_at)
+def _entry(target: str, kind: str, max_at: int) -> SearchStrategy[tuple[str, Scheduled]]:
+    from hypothesis import strategies as st
+
+    # half the entries among the first 8 opportunities: a short program has only a few
+    at = st.one_of(st.integers(1, min(8, max_at)), st.integers(1, max_at))
     if kind == "corrupt":
         made = st.builds(lambda n, bit: Scheduled(kind, n, bit=bit), at, st.integers(0, 7))
     elif kind == "truncate":
@@ -111,8 +116,11 @@ def _entry(target: str, kind: str, max_at: int) -> st.SearchStrategy[tuple[str, 
     return made.map(lambda s: (target, s))
 
 
-def schedules(space: FuzzSpace) -> st.SearchStrategy[FaultSchedule]:
-    """Schedules over ``space``: 1..max_entries entries, grouped into one plan per target."""
+def schedules(space: FuzzSpace) -> SearchStrategy[FaultSchedule]:
+    """Schedules over ``space``: 1..max_entries entries, grouped into one plan per target.
+    Hypothesis (the ``fuzz`` extra) is imported here, when a campaign needs it."""
+    from hypothesis import strategies as st
+
     pairs = [(t, k) for t, ks in space.targets.items() for k in ks]
     if not pairs:
         raise ValueError("nothing to draw: no target has a fault kind")

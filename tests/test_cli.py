@@ -94,7 +94,7 @@ def test_no_package_imports_pytest_or_hypothesis_at_run_time():
 def test_top_level_help_lists_run_first_and_reads_like_a_manual(capsys):
     text = help_text(capsys)
     listed = [m.group(1) for m in re.finditer(r"^    (\w+) ", text, re.M)]
-    assert listed == ["run", "serve", "exec", "check", "golden"]
+    assert listed == ["run", "serve", "exec", "check", "golden", "fuzz"]
     assert "examples:" in text and "--version" in text and "SONARHIL_DEBUG=1" in text
     assert "``" not in text and "a module" not in text and "add_parser" not in text
 
