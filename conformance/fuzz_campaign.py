@@ -60,6 +60,7 @@ class Totals:
     injected: int = 0
     failures: int = 0  # failures found (each shrunk: its runs count among ``runs``)
     failing_runs: int = 0  # in-process only: runs that failed, shrinking included
+    first_failure: tuple[int, float] | None = None  # (runs, seconds) when the first failing run ended
 
     @property
     def seconds(self) -> float:
@@ -109,6 +110,8 @@ def run_campaign(
         totals.runs += 1
         totals.injected += outcome.injected
         totals.failing_runs += int(outcome.failed)
+        if outcome.failed and totals.first_failure is None:
+            totals.first_failure = (totals.runs, totals.seconds)
         if progress is not None:
             progress(totals)
 
@@ -141,6 +144,8 @@ def run_campaign(
                 progress(totals)
         if report.found is not None and found is None:
             found = report.found
+            if totals.first_failure is None:  # from a worker: known when its chunk came back
+                totals.first_failure = (totals.runs, totals.seconds)
             executor.cancel(pending)
             pending = []
     return CampaignResult(totals, found, reports)

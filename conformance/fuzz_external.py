@@ -19,10 +19,10 @@ The run directory gets ``trace.jsonl``, ``stdout.txt``, ``stderr.txt`` and ``ben
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -47,33 +47,29 @@ def severity(finding: dict[str, Any]) -> str:
     return str(finding.get("severity") or "error")
 
 
-def readings_findings(events: Sequence[dict[str, Any]], readings: list[dict[str, Any]]) -> list[dict[str, Any]] | None:
-    """The readings criterion: each ``{"device": ..., "value": ..., "unit": ...}`` line the
-    program printed, judged against what the device presented, by ``sonarhil conform``'s
-    `conformance.readings.check_readings`. That module comes with the conformance command;
-    an install without it has no readings criterion, and this returns None (the run's
-    summary then says the criterion was off) instead of guessing what a device presented."""
+def readings_findings(
+    events: Sequence[dict[str, Any]], lines: Sequence[tuple[int, str]]
+) -> list[dict[str, Any]] | None:
+    """The readings criterion: each ``{"device": "srf02", "value": 123, "unit": "cm"}`` line
+    the program printed (``lines``: (rig time it was seen, text)), judged against what the
+    device presented by ``sonarhil conform``'s `conformance.readings` (`parse_reading`,
+    `check_readings`). That module comes with the conformance command; an install without it
+    has no readings criterion, and this returns None (the run's details then say the
+    criterion was off) rather than guessing what a device presented."""
     try:
-        from conformance.readings import check_readings  # type: ignore[import-not-found,unused-ignore]
+        from conformance import readings as rd  # type: ignore[attr-defined,unused-ignore]
     except ImportError:
         return None
-    return [f.as_dict() for f in check_readings(events, readings)]
-
-
-def parse_readings(stdout: str) -> list[dict[str, Any]]:
-    """The JSON lines with a ``device`` key in a program's output (other lines are its own)."""
-    out = []
-    for line in stdout.splitlines():
-        line = line.strip()
-        if not line.startswith("{"):
-            continue
+    parsed, findings = [], []
+    for lineno, (t_ns, text) in enumerate(lines, 1):
         try:
-            obj = json.loads(line)
-        except json.JSONDecodeError:
+            reading = rd.parse_reading(text, t_ns, lineno)
+        except rd.ReadingError as exc:
+            findings.append(rd.schema_finding(t_ns, lineno, text, str(exc)).as_dict())
             continue
-        if isinstance(obj, dict) and "device" in obj:
-            out.append(obj)
-    return out
+        if reading is not None:
+            parsed.append(reading)
+    return findings + [f.as_dict() for f in rd.check_readings(events, parsed)]
 
 
 @dataclass(frozen=True)
@@ -118,11 +114,11 @@ class ExternalTarget:
         detail: dict[str, Any] = {}
         with (
             ServedRig(bench, header, trace_path=trace_path, client=True) as served,
-            open(run_dir / "stdout.txt", "wb") as out,
+            open(run_dir / "stdout.txt", "w", encoding="utf-8") as out,
             open(run_dir / "stderr.txt", "wb") as err,
         ):
             argv = [self.expand(a, served.placeholders) for a in self.command]
-            status = _run(argv, served.client_env(), out, err, self.timeout_s)
+            status, lines = _run(argv, served.client_env(), out, err, self.timeout_s, served.clock.now_ns)
         detail["status"] = status
         if status is None:
             reasons.append(f"hang: still running after {self.timeout_s:g} s (killed)")
@@ -140,28 +136,44 @@ class ExternalTarget:
         reasons += [
             f"rule {f['rule']} (error) at {f['t_ns'] / 1e6:.3f} ms on {f['port']}: {f['message']}" for f in errors
         ]
-        readings = parse_readings(stdout)
-        judged = readings_findings(events, readings)
-        detail["readings"] = {"reported": len(readings), "checked": judged is not None}
+        judged = readings_findings(events, lines)
+        detail["readings"] = {"lines": len(lines), "checked": judged is not None}
         for f in judged or []:
-            reasons.append(f"reading: {f.get('message', f)}")
+            if severity(f) == "error":
+                reasons.append(f"reading: {f.get('message', f)}")
         return Outcome(
             bool(reasons), reasons, len(injected_faults(events)), time.monotonic() - started, str(trace_path), detail
         )
 
 
-def _run(argv: list[str], env: dict[str, str], out: Any, err: Any, timeout_s: float) -> int | None:
-    """The program's exit status (negative: killed by that signal), or None after a hang;
-    127/126 as a shell says for a program not found / not executable."""
+def _run(
+    argv: list[str], env: dict[str, str], out: Any, err: Any, timeout_s: float, now_ns: Callable[[], int]
+) -> tuple[int | None, list[tuple[int, str]]]:
+    """The program's exit status (negative: killed by that signal; None after a hang; 127/126
+    as a shell says for a program not found / not executable) and its output lines, each
+    with the rig time it was seen (the readings check compares them with the trace)."""
+    lines: list[tuple[int, str]] = []
     try:
-        proc = subprocess.Popen(argv, env=env, stdout=out, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True)
+        proc = subprocess.Popen(
+            argv, env=env, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, start_new_session=True
+        )
     except OSError as exc:
         err.write(f"sonarhil fuzz: {argv[0]}: {exc.strerror or exc}\n".encode())
-        return 127 if isinstance(exc, FileNotFoundError) else 126
+        return (127 if isinstance(exc, FileNotFoundError) else 126), lines
+
+    def pump() -> None:
+        assert proc.stdout is not None
+        for raw in proc.stdout:
+            text = raw.decode("utf-8", errors="replace")
+            lines.append((now_ns(), text.rstrip("\r\n")))
+            out.write(text)
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
     try:
-        return proc.wait(timeout=timeout_s)
+        return proc.wait(timeout=timeout_s), lines
     except subprocess.TimeoutExpired:
-        return None
+        return None, lines
     finally:
         if proc.poll() is None:
             try:
@@ -169,6 +181,7 @@ def _run(argv: list[str], env: dict[str, str], out: Any, err: Any, timeout_s: fl
             except ProcessLookupError:
                 pass
             proc.wait()
+        reader.join(timeout=5)
 
 
 def _events(path: Path, reasons: list[str]) -> list[dict[str, Any]]:

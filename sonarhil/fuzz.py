@@ -218,6 +218,9 @@ def _campaign(
                 progress=progress,
             )
             if result.found is not None:
+                if result.totals.first_failure is not None:
+                    n, s = result.totals.first_failure
+                    print(f"{label}: first failing run after {n} run(s), {s:.1f} s; then shrinking")
                 _save(args, result.found, target, label)
     finally:
         progress.done()

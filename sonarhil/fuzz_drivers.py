@@ -12,6 +12,7 @@ through the ports a program would use (the ``sonarhil://`` pyserial URL, `Virtua
   correctly (a fault's effect can outlast its call: a late reply, a device out of step);
   those are the driver's ``undetectable`` kinds, each with its reason in `UNDETECTABLE_WHY`;
 - an exception is one the driver documents (``errors``);
+- once the faults stop, the driver reads correctly again within a few calls (`recovers`);
 - a call ends within ``bound_ns`` of virtual time. The driver's clock raises `Overran`
   (not an `Exception`, so no driver's handler can swallow it) once a call runs past
   10 x its bound, so a driver that would wait forever ends the run instead of hanging it.
@@ -21,6 +22,7 @@ This module wires `emulators` to `mapper`, which only the CLI package may do.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Callable, Mapping
@@ -213,6 +215,28 @@ class Harness:
         self.outcomes[verdict.outcome] = self.outcomes.get(verdict.outcome, 0) + 1
         return verdict
 
+    def stop_faults(self) -> None:
+        """No fault from now on: the schedule's unfired entries and every rate are dropped."""
+        for wrapper in self.rig.faults.values():
+            inj = wrapper._inj
+            inj.pending.clear()
+            inj.plan = dataclasses.replace(inj.plan, rates={})
+
+    def recovers(self, settle_ns: int = 400 * MS, tries: int = 3) -> Verdict:
+        """Once the faults stop (and ``settle_ns`` has passed: longer than a delayed reply, a
+        busy spell or a closed port at their defaults), every operation reads correctly again within ``tries`` calls:
+        a driver must not stay out of step with its device for good."""
+        self.stop_faults()
+        self.vclock.sleep_ns(settle_ns)
+        for op in self.ops:
+            tried = []
+            while len(tried) < tries and (not tried or tried[-1].outcome not in ("correct", "done")):
+                tried.append(self.call(op, 1234))
+            if tried[-1].outcome not in ("correct", "done"):
+                outcomes = ", ".join(v.outcome for v in tried)
+                return Verdict(False, "no recovery", f"{op}: {tries} calls after the faults stopped: {outcomes}")
+        return Verdict(True, "recovered")
+
     def close(self) -> None:
         name = getattr(self, "_registered", None)
         if name is not None:
@@ -251,8 +275,9 @@ class SRF02SerialHarness(_SRF02):
     errors = (SRF02Error,)
     undetectable = frozenset({"corrupt", "noise", "reset", "reopen"})
     undetectable_together = (frozenset({"drop", "duplicate"}),)
-    # 70 ms + a reply timeout (100 ms) + the quiet check, after a resync of at most 10 x 100 ms + 70 ms
-    bound_ns = 70 * MS + 100 * MS + 3 * MS + 1070 * MS
+    # 70 ms + a reply timeout (100 ms) + the quiet check, after a resync of at most 10 x 100 ms
+    # + 70 ms; after an unanswered request, up to two alignment probes of the same cost first
+    bound_ns = 3 * (70 * MS + 100 * MS + 3 * MS + 1070 * MS)
 
     def _rig(self, faults: dict[str, Any], seed: int) -> Rig:
         self.source = Stepping()

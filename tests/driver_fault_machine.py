@@ -5,7 +5,8 @@ harness for that driver: it draws a fault schedule over the driver's fault targe
 same strategy `sonarhil fuzz` draws from, conformance/fuzz_space.py), then any sequence of
 the driver's calls and waits. After every call the harness's verdict must hold: a correct
 value, a wrong one only after a fault the protocol cannot reveal, or a documented
-exception; within the call's bound; never a hang (docs/faults.md, "Fuzzing").
+exception; within the call's bound; never a hang; and once the faults stop, correct values
+again within three calls (docs/faults.md, "Fuzzing").
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ def machine_for(name: str) -> type[RuleBasedStateMachine]:
         @rule(op=st.sampled_from(harness_type.ops), arg=st.integers(-100_000, 100_000))
         def call(self, op, arg):
             verdict = self.harness.call(op, arg)
+            assert verdict.ok, f"{name}: {verdict.outcome}: {verdict.why}"
+
+        @precondition(lambda self: self.harness is not None)
+        @rule()
+        def faults_stop(self):
+            verdict = self.harness.recovers()
             assert verdict.ok, f"{name}: {verdict.outcome}: {verdict.why}"
 
         @precondition(lambda self: self.harness is not None)

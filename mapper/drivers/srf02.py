@@ -81,6 +81,8 @@ class SRF02SerialDriver(_Units):
     when the line stays quiet for two frames after it (a duplicated byte is caught), and
     after a failed exchange the next command waits until the line has been quiet for
     ``resync_ns`` (a late reply to the failed command is not taken for the next answer).
+    After a request that got no answer at all, the next call first brings the ranger's
+    framing back in step (`_align`).
     """
 
     def __init__(
@@ -104,8 +106,36 @@ class SRF02SerialDriver(_Units):
         )
         if getattr(port, "timeout", 0) is None:  # a blocking read could hang forever
             port.timeout = timeout_ns / NS_PER_S  # pyserial's timeout is in seconds
+        self._realign = False  # a request went unanswered: the ranger may hold half a frame
+
+    def _align(self) -> None:
+        """Bring the ranger's framing back in step after a request went unanswered.
+
+        Frames have no delimiter: a lone byte pairs with the next one that arrives
+        (docs/devices/srf02.md SRF02-DEC-6), so one lost byte leaves the ranger pairing each
+        byte with the one before it, and it never answers again. Probe with "get version";
+        if nothing comes, one lone byte (the address: after a command byte it makes a frame
+        for no ranger, as command bytes are no addresses) completes the half frame, and the
+        next probe is answered. Found by `sonarhil fuzz` (a port closed and reopened while
+        a command was on the line)."""
+        for attempt in range(2):
+            try:
+                self._line.before_request()
+            except LineNotQuiet:
+                return
+            self.port.write(p.encode_command(self.address, p.GET_VERSION))
+            try:
+                self._line.read(1, self.timeout_ns)
+                return
+            except (NoReply, ShortReply, ExtraReply):
+                pass
+            if attempt == 0:
+                self.port.write(bytes((self.address,)))
 
     def _send(self, command: int) -> None:
+        if self._realign:
+            self._realign = False
+            self._align()
         try:
             self._line.before_request()
         except LineNotQuiet:
@@ -119,6 +149,7 @@ class SRF02SerialDriver(_Units):
         except ShortReply as exc:
             raise SRF02BadReply(f"short reply from SRF02 {self.address}: {exc}") from None
         except NoReply:
+            self._realign = True
             raise SRF02Timeout(f"no reply from SRF02 {self.address} within {timeout_ns / 1e6:g} ms") from None
         except ExtraReply as exc:
             raise SRF02BadReply(f"SRF02 {self.address} sent {exc}") from None
