@@ -229,7 +229,7 @@ class Harness:
         self.stop_faults()
         self.vclock.sleep_ns(settle_ns)
         for op in self.ops:
-            tried = []
+            tried: list[Verdict] = []
             while len(tried) < tries and (not tried or tried[-1].outcome not in ("correct", "done")):
                 tried.append(self.call(op, 1234))
             if tried[-1].outcome not in ("correct", "done"):
