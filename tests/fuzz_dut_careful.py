@@ -1,7 +1,7 @@
 """A careful SRF02 serial driver: the same five rangings as tests/fuzz_dut_naive.py, through
 the project's `SRF02SerialDriver` in send-back mode (a reply counts only once the line stays
 quiet after it, a resync after any failed exchange), retried up to three times; a reading that still fails
-is reported as missing, never made up. Exits 0 (README, "Fuzzing")."""
+is left out (said on stderr), never made up. Exits 0 (README, "Fuzzing")."""
 
 import json
 import sys
@@ -23,4 +23,4 @@ for _ in range(5):
         except SRF02Error as exc:
             print(f"retrying: {exc}", file=sys.stderr)
     else:
-        print(json.dumps({"device": "srf02", "value": None, "unit": "cm", "error": "no reading"}), flush=True)
+        print("no reading after 3 tries", file=sys.stderr)  # a null value would claim "no echo"
