@@ -88,7 +88,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--faults", type=faults_type, metavar="KIND,...", help="only these fault kinds")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument(
-        "--seconds", type=seconds_type, metavar="N", help="budget in wall seconds (default with CMD: 60)"
+        "--seconds",
+        type=seconds_type,
+        metavar="N",
+        help="budget in wall seconds (default with CMD: 60; without: per driver)",
     )
     budget.add_argument(
         "--runs", type=runs_type, metavar="N", help="budget in runs (default without CMD: 100 a driver)"
@@ -167,19 +170,28 @@ def _executor(args: argparse.Namespace) -> AbstractContextManager[Any]:
 
 
 class Progress:
+    """The progress line on stderr: redrawn twice a second on a terminal, else a line every
+    10 s (a log); none with --quiet."""
+
     def __init__(self, label: str, quiet: bool) -> None:
         self.label = label
-        self.quiet = quiet or not sys.stderr.isatty()
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
         self.last = 0.0
+        self.drawn = False
 
     def __call__(self, totals: Totals) -> None:
-        if self.quiet or totals.seconds - self.last < 0.5:
+        if self.quiet or totals.seconds - self.last < (0.5 if self.tty else 10.0):
             return
         self.last = totals.seconds
-        print(f"\r{self.label}: {totals.line()}", end="", file=sys.stderr, flush=True)
+        self.drawn = True
+        if self.tty:
+            print(f"\r{self.label}: {totals.line()}", end="", file=sys.stderr, flush=True)
+        else:
+            print(f"{self.label}: {totals.line()}", file=sys.stderr, flush=True)
 
     def done(self) -> None:
-        if not self.quiet:
+        if self.tty and self.drawn:
             print(file=sys.stderr)
 
 

@@ -99,10 +99,12 @@ The bench file (--bench FILE) is a TOML file; every key is optional:
   bus_hz = 100000            I2C bus speed, 1000..5000000 Hz: the wire time of each transaction
   [spi]
   path = "/dev/spidev0.0"    the emulated spidev node of the ADNS-3080
-  [faults.<target>]          inject faults on a serial endpoint (srf02, tic) or an I2C device
-                             (cmps03, srf02@0xe0, ...): seed, probabilities drop, corrupt,
-                             duplicate, delay (serial) or nak, busy, corrupt (I2C), delay_ms,
-                             busy_ms and a schedule (docs/faults.md)
+  [faults.<target>]          inject faults on a serial endpoint (srf02, tic), an I2C device
+                             (cmps03, srf02@0xe0, ...) or the SPI adns3080: seed, probabilities
+                             drop, corrupt, duplicate, delay, truncate, noise, reopen, reset
+                             (serial); nak, busy, corrupt, drop, duplicate, truncate, reset
+                             (I2C); busy, corrupt, drop, duplicate, truncate, reset (SPI);
+                             delay_ms, busy_ms, reopen_ms and a schedule (docs/faults.md)
 A wrong key, type or value is refused before anything starts, with the file, line and key."""
 
 
