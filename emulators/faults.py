@@ -322,6 +322,12 @@ class _Injector:
         return value ^ self.rng.randrange(1, 256), "framing error"
 
 
+def _lost(value: int) -> dict[str, Any]:
+    """The fields of a fault that kept a byte the host sent from the device: the trace's
+    ``host>dev`` event shows it on the wire, this says the device never got it."""
+    return {"dir": "host>dev", "value": value, "lost": True}
+
+
 class _Wrapper:
     """What every fault wrapper shares: its plan (checked against the faults its bus can
     carry), the injector, the notes, the inner model's other attributes, and the faults on
@@ -488,7 +494,7 @@ class FaultySerial(_Wrapper):
         kept = bytearray()
         for value in data:
             if self._closed(t_ns):
-                self._note(t_ns, "reopen", f"received byte {value:02x} lost: the port is closed", value=value)
+                self._note(t_ns, "reopen", f"received byte {value:02x} lost: the port is closed", **_lost(value))
                 continue
             if self._inj.decide("reopen", t_ns) is not None:
                 self.closed_until_ns = t_ns + self.plan.reopen_ns
@@ -498,7 +504,7 @@ class FaultySerial(_Wrapper):
                     "reopen",
                     f"port closed and reopened: the line is dead for {self.plan.reopen_ns / NS_PER_MS:g} ms",
                     until_ns=self.closed_until_ns,
-                    value=value,
+                    **_lost(value),
                 )
                 continue
             if self._inj.decide("reset", t_ns) is not None:
@@ -508,7 +514,7 @@ class FaultySerial(_Wrapper):
                     t_ns,
                     "reset",
                     f"power glitch while byte {value:02x} arrived: {', '.join(names)} back to power-up state",
-                    value=value,
+                    **_lost(value),
                 )
                 continue
             if self._inj.decide("noise", t_ns) is not None:
@@ -517,6 +523,7 @@ class FaultySerial(_Wrapper):
                     t_ns,
                     "noise",
                     f"line noise: {what}: the device received {got:02x} for {value:02x}",
+                    dir="host>dev",
                     value=value,
                     got=got,
                 )
