@@ -46,7 +46,8 @@ corrupt, drop, duplicate, truncate (I2C); busy, corrupt, drop, duplicate, trunca
 reset on every bus (docs/faults.md).
 
 Without -- CMD it fuzzes the project's own drivers in virtual time (a self-check, fast):
-those of --device, or all six (srf02 serial and I2C, tic serial and I2C, cmps03, adns3080).
+those of --device, or all seven (srf02 serial and I2C, tic serial without and with CRC and
+I2C, cmps03, adns3080).
 
 --replay FILE runs the schedule of a reproduction file once (with CMD, or the file's own
 command) and exits 1 if the failure reproduces, 0 if it does not.

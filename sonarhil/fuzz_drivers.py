@@ -49,13 +49,16 @@ from mapper.drivers.srf02 import SRF02Error, SRF02I2CDriver, SRF02SerialDriver
 from mapper.drivers.tic import TicError, TicI2CDriver, TicSerialDriver
 from protocol import adns3080 as adns
 from protocol import srf02 as p
+from protocol import tic as tic_p
 
 MS = 1_000_000
-DRIVERS = ("srf02", "srf02-i2c", "tic", "tic-i2c", "cmps03", "adns3080")
+DRIVERS = ("srf02", "srf02-i2c", "tic", "tic-crc", "tic-i2c", "cmps03", "adns3080")
 # the device a driver name fuzzes (`sonarhil fuzz --device`), and its fault target in the rig
-DEVICE_OF = {"srf02": "srf02", "srf02-i2c": "srf02", "tic": "tic", "tic-i2c": "tic", "cmps03": "cmps03"}
+DEVICE_OF = {"srf02": "srf02", "srf02-i2c": "srf02", "tic": "tic", "tic-crc": "tic", "tic-i2c": "tic"}
+DEVICE_OF["cmps03"] = "cmps03"
 DEVICE_OF["adns3080"] = "adns3080"
-TARGET_OF = {"srf02": "srf02", "srf02-i2c": "srf02@0xe0", "tic": "tic", "tic-i2c": "i2c@0x0e", "cmps03": "cmps03"}
+TARGET_OF = {"srf02": "srf02", "srf02-i2c": "srf02@0xe0", "tic": "tic", "tic-crc": "tic", "tic-i2c": "i2c@0x0e"}
+TARGET_OF["cmps03"] = "cmps03"
 TARGET_OF["adns3080"] = "adns3080"
 
 UNDETECTABLE_WHY = {
@@ -315,15 +318,22 @@ class _Tic(Harness):
     def _open(self) -> None:
         self.ctl = self.rig.devices["tic"]
 
+    def _state(self) -> tuple[int, int]:
+        t = self.vclock.now_ns()
+        return int(self.ctl.operation_state(t)), self.ctl.error_status(t) & 0xFFFF
+
     def _run(self, op: str, arg: int) -> Callable[[], bool | None]:
         if op == "set_position":
             self.driver.halt_and_set_position(arg)
             return lambda: None  # no value: judged by the reads that follow
         if op == "status":
+            # the state before or after the call (an error such as the command timeout can set
+            # in while the call waits; the model answers only for the present, so both are
+            # taken as they happen); the variable is 16 bits on the wire, the model keeps more
+            truths = {self._state()}
             state, _misc, errors = self.driver.status()
-            t = self.vclock.now_ns()
-            # the variable is 16 bits on the wire (docs/tic.md); the model keeps more
-            return lambda: state == self.ctl.operation_state(t) and errors == self.ctl.error_status(t) & 0xFFFF
+            truths.add(self._state())
+            return lambda: (state, errors) in truths
         position, velocity = self.driver.position_and_velocity()
         truth = self.ctl.current_position(self.vclock.now_ns())
         return lambda: (position, velocity) == (truth, 0)
@@ -335,7 +345,8 @@ class TicSerialHarness(_Tic):
     driver_name = "tic"
     kinds = SERIAL_FAULTS
     undetectable = frozenset({"corrupt", "noise", "reset"})
-    undetectable_together = (frozenset({"drop", "duplicate"}),)  # TicSerialDriver(crc=True) catches it
+    # TicSerialDriver(crc=True) catches it (TicSerialCRCHarness)
+    undetectable_together: tuple[frozenset[str], ...] = (frozenset({"drop", "duplicate"}),)
     # three tries of: a resync of at most 10 x 100 ms + 100 ms, a 100 ms timeout, the quiet check
     bound_ns = 3 * (1100 * MS + 100 * MS + 3 * MS)
 
@@ -345,6 +356,25 @@ class TicSerialHarness(_Tic):
     def _open(self) -> None:
         super()._open()
         self.driver = TicSerialDriver(self._serial_port("tic", 1), self.clock)
+
+
+class TicSerialCRCHarness(TicSerialHarness):
+    """`TicSerialDriver(crc=True)` on a Tic with CRC for commands and responses (setting 0x0B):
+    what the drop-and-duplicate reply of the plain line cannot show, its CRC-7 does, and a
+    garbled command is refused by the Tic, so only a power-up state passes as data."""
+
+    driver_name = "tic-crc"
+    undetectable = frozenset({"reset"})
+    undetectable_together: tuple[frozenset[str], ...] = ()
+
+    def _open(self) -> None:
+        self.ctl = self.rig.devices["tic"]
+        self.ctl.config = dataclasses.replace(self.ctl.config, serial_crc=True)
+        front: Any = self.rig.serial_endpoints["tic"].model
+        front = getattr(front, "inner", front)  # under its fault wrapper
+        front.crc = front.crc_responses = True
+        front.parser = tic_p.SerialCommandParser(crc=True)
+        self.driver = TicSerialDriver(self._serial_port("tic", 1), self.clock, crc=True)
 
 
 class TicI2CHarness(_Tic):
@@ -430,7 +460,15 @@ class ADNS3080Harness(Harness):
 
 HARNESSES: dict[str, type[Harness]] = {
     h.driver_name: h
-    for h in (SRF02SerialHarness, SRF02I2CHarness, TicSerialHarness, TicI2CHarness, CMPS03Harness, ADNS3080Harness)
+    for h in (
+        SRF02SerialHarness,
+        SRF02I2CHarness,
+        TicSerialHarness,
+        TicSerialCRCHarness,
+        TicI2CHarness,
+        CMPS03Harness,
+        ADNS3080Harness,
+    )
 }
 
 
