@@ -17,3 +17,22 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+# `pytest -n 2 --dist loadgroup`: the tests that range against a pty in wall time (a 65 ms window
+# with a few ms of margin) share one xdist group, so two of them never compete for the cores
+REALTIME_MODULES = {
+    "test_serial_pty.py",
+    "test_serial_shim.py",
+    "test_shim_hardening.py",
+    "test_shim_exec.py",
+    "test_mapper_run.py",
+    "test_fuzz_cli.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    import pytest
+
+    for item in items:
+        if item.path.name in REALTIME_MODULES:
+            item.add_marker(pytest.mark.xdist_group("realtime"))
