@@ -8,8 +8,9 @@ judges the run. It fails when:
 
 - the program exits non-zero or is killed by a signal;
 - it is still running after ``timeout_s`` (a hang: it is killed, with its process group);
-- a conformance rule of severity error has a finding in the run's trace (the
-  ``no-injected-faults`` rule is left out: the faults are what the campaign injects);
+- a conformance rule of severity error has a finding in the run's trace that no injected
+  fault explains (`explained_by_faults`; the ``no-injected-faults`` listing is left out:
+  the faults are what the campaign injects);
 - it reports a reading that differs from what the device presented, when this install has
   the readings check of ``sonarhil conform`` (see `readings_findings`).
 
@@ -40,6 +41,25 @@ from protocol.trace import TraceFormatError, read_trace
 
 EXCLUDED_RULES = ("no-injected-faults",)
 TAIL_CHARS = 2000
+
+
+BLAME_WINDOW_NS = 2_000_000_000
+
+
+def explained_by_faults(
+    findings: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]], window_ns: int = BLAME_WINDOW_NS
+) -> list[dict[str, Any]]:
+    """The findings an injected fault explains: on a port where a fault was injected at most
+    ``window_ns`` before (2 s: a reply timeout, the drivers' resync of up to 1 s and a retry).
+    The rules judge the wire and know nothing of faults, so a byte a fault dropped looks like
+    a reply the host did not wait for; injected faults themselves are not findings. A
+    decision: a real mistake of the program in that window is not reported either (the next
+    runs meet it without a fault nearby)."""
+    faults: dict[str, list[int]] = {}
+    for ev in events:
+        if ev.get("kind") == "fault" and ev.get("injected") is True:
+            faults.setdefault(str(ev["port"]), []).append(int(ev["t_ns"]))
+    return [f for f in findings if any(0 <= f["t_ns"] - t <= window_ns for t in faults.get(str(f["port"]), ()))]
 
 
 def severity(finding: dict[str, Any]) -> str:
@@ -131,8 +151,10 @@ class ExternalTarget:
         detail["stderr_tail"] = (run_dir / "stderr.txt").read_text(encoding="utf-8", errors="replace")[-TAIL_CHARS:]
         events = _events(trace_path, reasons)
         findings = [f.as_dict() for f in check_trace(events, [r for r in RULES if r not in EXCLUDED_RULES])]
-        errors = [f for f in findings if severity(f) == "error"]
+        explained = explained_by_faults(findings, events)
+        errors = [f for f in findings if severity(f) == "error" and f not in explained]
         detail["findings"] = findings
+        detail["explained_by_faults"] = explained
         reasons += [
             f"rule {f['rule']} (error) at {f['t_ns'] / 1e6:.3f} ms on {f['port']}: {f['message']}" for f in errors
         ]

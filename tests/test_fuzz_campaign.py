@@ -149,3 +149,17 @@ def test_the_cli_names_the_same_devices():
     from sonarhil import fuzz
 
     assert fuzz.DEVICES == DEVICES
+
+
+def test_findings_after_an_injected_fault_on_their_port_are_explained_by_it():
+    from conformance.fuzz_external import explained_by_faults
+
+    events = [{"t_ns": 1_000_000_000, "port": "srf02", "kind": "fault", "injected": True, "fault": "drop"}]
+    findings = [
+        {"t_ns": 999_999_999, "port": "srf02", "rule": "r"},  # before the fault
+        {"t_ns": 1_000_000_000, "port": "srf02", "rule": "r"},
+        {"t_ns": 3_000_000_000, "port": "srf02", "rule": "r"},  # 2 s after: the window's edge
+        {"t_ns": 3_000_000_001, "port": "srf02", "rule": "r"},
+        {"t_ns": 1_500_000_000, "port": "tic", "rule": "r"},  # another port
+    ]
+    assert [f["t_ns"] for f in explained_by_faults(findings, events)] == [1_000_000_000, 3_000_000_000]
