@@ -92,7 +92,8 @@ def test_the_bench_text_says_what_the_part_did_and_serve_accepts_it():
         bench_text({}, {"cmps03/registers": Outcome("pass", "")}, "test")
 
 
-def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_path):
+def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_path, monkeypatch):
+    monkeypatch.delenv("COLUMNS", raising=False)  # pytest-xdist workers get COLUMNS=80: cells would wrap
     assert main(["selftest", "--device", "cmps03"]) == 0
     out = capsys.readouterr().out
     assert "byte and word agree" in out and "emulator: 4 pass, 0 fail, 0 not run" in out

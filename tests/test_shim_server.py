@@ -180,10 +180,15 @@ def test_clients_take_turns_on_one_bus():
         clock.close()
 
 
-def test_serve_shim_on_a_serial_only_rig_leaves_no_server_running():
+def test_serve_shim_on_a_serial_only_rig_leaves_no_server_running(tmp_path, monkeypatch):
     """A rig with nothing on I2C or SPI has no shim endpoint to print: serve_shim returns none
-    and must not leave its accept thread and socket directory behind (nothing would stop them)."""
+    and must not leave its accept thread and socket directory behind (nothing would stop them).
+    The socket directories go to this test's own temporary directory: under pytest-xdist
+    another worker's servers come and go in /tmp meanwhile."""
     import os
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
 
     from emulators.ports.shim_server import serve_shim
     from emulators.rig import build_rig
@@ -192,10 +197,10 @@ def test_serve_shim_on_a_serial_only_rig_leaves_no_server_running():
     try:
         rig = build_rig(clock, Trace(None), options={"tic": False, "cmps03": False, "adns3080": False})
         before = {t.name for t in threading.enumerate()}
-        dirs_before = {d for d in os.listdir("/tmp") if d.startswith("sonarhil-")}
+        dirs_before = set(os.listdir(tmp_path))
         assert serve_shim(rig) == []
         assert {t.name for t in threading.enumerate()} - before == set()
-        assert {d for d in os.listdir("/tmp") if d.startswith("sonarhil-")} - dirs_before == set()
+        assert set(os.listdir(tmp_path)) - dirs_before == set()
         rig.close()
     finally:
         clock.close()
