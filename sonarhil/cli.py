@@ -23,6 +23,7 @@ SUBCOMMANDS = {
     "golden": "golden",
     "trace": "trace",
     "selftest": "selftest_cmd",
+    "fuzz": "fuzz",
 }
 
 DESCRIPTION = """\
