@@ -263,7 +263,10 @@ class _I2CRegisters:
             return
         if addr == TIC_I2C_ADDRESS:
             is_read = data[0] in (tic.GET_VARIABLE, tic.GET_VARIABLE_AND_CLEAR_ERRORS)
-            self.tic_offset = data[1] if is_read and len(data) > 1 else None
+            if is_read and len(data) > 1:
+                self.tic_offset = data[1]
+            elif not (is_read and self.tic_offset is not None):
+                self.tic_offset = None  # a lone [cmd] after a set-up is SMBus's read of it (TIC-I2C-2)
             return
         self.pointer[addr] = data[0] + len(data) - 1
         if addr in srf02.I2C_ADDRESSES7 and data[0] == srf02.REG_COMMAND and len(data) > 1:

@@ -102,6 +102,12 @@ def test_the_command_timeout_while_the_motor_holds():
         assert hits(b, "tic-command-timeout") == found, gap
     idle = TraceBuilder().host(0, "tic", "83").host(5000 * MS, "tic", "83")  # no target: nothing to hold
     assert hits(idle, "tic-command-timeout") == []
+    # one finding per lapse: the get-variable polls after it (no keep-alives) are the same lapse
+    polls = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", tic32(0xE0, 0))
+    for t in (1001, 1100, 1200, 1300):
+        polls.host(t * MS, "tic", "a12204")
+    polls.host(1400 * MS, "tic", "8c").host(2400 * MS, "tic", "a12204").host(2500 * MS, "tic", "a12204")
+    assert hits(polls, "tic-command-timeout") == [1001 * MS, 2400 * MS]
 
 
 def move(ping_after_ns: int, *, read_at: int | None = None, read_pos: int = 100) -> TraceBuilder:
@@ -229,6 +235,28 @@ def test_tsrad_and_tsww_at_their_boundaries():
     for gap, n in ((50 * US - 1, 1), (50 * US, 0)):
         b = TraceBuilder().spi(1 * MS, "8a10").spi(1 * MS + 16 * US + gap, "8a10")
         assert len(hits(b, "adns-timing")) == n, gap
+
+
+def test_a_motion_byte_clocked_before_tsrad_is_no_evidence_of_an_overflow():
+    # ADNS-TIME-1 / ADNS-DEC-1: data clocked before tSRAD (75 us for Motion) is whatever MISO
+    # held (here a stale Product_ID 0x17, OVF bit set): adns-timing's finding, not an overflow
+    # (ADNS-MOT-1); at the boundary the byte is Motion's and its OVF is found
+    for gap, n in ((75 * US - 500 - 1, 0), (75 * US - 500, 1)):
+        b = TraceBuilder().spi(1 * MS, "02").spi(1 * MS + 8 * US + gap, "00", "17")
+        assert len(hits(b, "adns-no-overflow")) == n, gap
+    assert hits(TraceBuilder().spi(1 * MS, "0200", "0017"), "adns-no-overflow") == []  # one transfer
+    assert (
+        len(
+            hits(
+                TraceBuilder()
+                .spi(1 * MS, "8a10")
+                .spi(1 * MS + 16 * US + 50 * US, "02")
+                .spi(1 * MS + 200 * US, "00", "90"),
+                "adns-no-overflow",
+            )
+        )
+        == 1
+    )  # after a write, tSWR kept: a real OVF
 
 
 def test_spi_mode_3_and_at_most_2_mhz():

@@ -121,10 +121,11 @@ def synthetic(*events):
 
 def test_line_settings_compare_as_settings_and_garbage_is_a_finding_not_a_crash():
     """Settings are judged on the bytes sent at them (docs/devices/tic.md TIC-LINK-1): a line
-    event alone is no finding, a byte at 8N1.5 is; unreadable settings are a finding, not a crash."""
+    event alone is no finding, a byte at 8N1.5 to a 2-stop-bit receiver is (UART-RX-2: fewer stop
+    bits than the receiver's; more are idle line); unreadable settings are a finding, not a crash."""
     events = synthetic(
         (1, "srf02", "line", {"baud": 9600, "bits": 8, "parity": "N", "stop": 2.0, "device": "9600 8N2"}),
-        (2, "tic", "line", {"baud": 9600, "bits": 8, "parity": "N", "stop": 1.5, "device": "9600 8N1"}),
+        (2, "tic", "line", {"baud": 9600, "bits": 8, "parity": "N", "stop": 1.5, "device": "9600 8N2"}),
         (3, "srf02", "line", {"baud": "fast", "bits": 8, "parity": "N", "stop": 2, "device": "9600 8N2"}),
         (4, "tic", "serial", {"dir": "host>dev", "data": "83"}),
     )

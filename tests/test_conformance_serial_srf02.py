@@ -36,6 +36,18 @@ def test_a_byte_sent_at_1_stop_bit_to_the_srf02_is_one_finding_per_run():
     assert hits(b, "serial-line-settings") == [2 * MS, 201 * MS]
 
 
+def test_a_second_stop_bit_to_a_1_stop_bit_receiver_is_fine_but_one_fewer_is_not():
+    # docs/devices/uart.md UART-RX-2: a 2-stop-bit sender is always readable by a 1-stop-bit
+    # receiver (one serial config for both ports: the Tic, TIC-LINK-1, written to at 8N2)
+    tic = TraceBuilder().line(1 * MS, "tic", "9600 8N2", "9600 8N1", why="open")
+    tic.host(2 * MS, "tic", "83", line="9600 8N2").host(3 * MS, "tic", "85")
+    assert hits(tic, "serial-line-settings") == []
+    fast = TraceBuilder().line(1 * MS, "tic", "19200 8N2", "9600 8N1").host(2 * MS, "tic", "83")
+    assert hits(fast, "serial-line-settings") == [2 * MS]  # the rest must still match (UART-RX-3)
+    srf02 = TraceBuilder().line(1 * MS, "srf02", "9600 8N1", "9600 8N2").host(2 * MS, "srf02", "0051")
+    assert hits(srf02, "serial-line-settings") == [2 * MS]  # SRF02-SER-1: fewer stop bits stay a finding
+
+
 def test_an_8n1_host_reading_8n2_replies_gets_no_finding():
     # docs/devices/uart.md UART-RX-2: a receiver checks the first stop bit only
     b = TraceBuilder().line(1 * MS, "srf02", "9600 8N2", "9600 8N2", why="open")

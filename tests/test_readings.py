@@ -257,6 +257,22 @@ def test_the_tic_position_is_little_endian(pos, serial):
         assert "big-endian" in f.message
 
 
+def test_the_tic_position_read_in_the_smbus_form():
+    """TIC-I2C-2: write byte [0xA1, 0x22], then an SMBus block read whose command is 0xA1 alone
+    (smbus2 write_byte_data then read_i2c_block_data(14, 0xA1, 4)); a lone [0xA1] with no set-up
+    before it sets up nothing."""
+
+    def i2c(t_ms, *msgs):
+        return {"t_ns": t_ms * MS, "port": "i2c", "kind": "i2c", "addr": 14, "ack": True,
+                "msgs": [{"op": op, "data": d} for op, d in msgs]}  # fmt: skip
+
+    pos = (200).to_bytes(4, "little").hex()
+    evs = [i2c(1, ("w", "a122")), i2c(2, ("w", "a1"), ("r", pos))]
+    assert rd.check_readings(evs, [reading(5, device="tic", value=200)]) == []
+    (f,) = rd.check_readings(evs[1:], [reading(5, device="tic", value=200)])
+    assert "before the device presented" in f.message
+
+
 # ---------------------------------------------------------------- the schema
 
 

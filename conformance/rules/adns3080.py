@@ -38,9 +38,14 @@ def _motion_byte(acc: SpiAccess) -> int | None:
     fix="poll Motion (or Motion_Burst) more often: at 1600 cpi and 0.5 m/s at least every 4 ms",
 )
 def _no_overflow(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
+    """A Motion byte clocked out before its delays (tSRAD, tSWR, tSRR) is not the register's value
+    but whatever MISO held (ADNS-TIME-1, ADNS-DEC-1: the previous byte): adns-timing's finding,
+    never evidence of an overflow (a stale Product_ID 0x17 has the OVF bit set)."""
+    last: dict[str, SpiAccess] = {}
     for acc in spi_accesses(events):
+        prev, last[acc.port] = last.get(acc.port), acc
         motion = _motion_byte(acc)
-        if motion is not None and motion & adns.MOTION_OVF:
+        if motion is not None and motion & adns.MOTION_OVF and not _timing_breaks(prev, acc):
             yield _no_overflow.finding(
                 acc.ev,
                 "Motion reported OVF: the host polled too slowly and counts were clamped",
@@ -167,32 +172,38 @@ def _timing(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     for acc in spi_accesses(events):
         prev = last.get(acc.port)
         last[acc.port] = acc
-        if prev is not None and prev.end_ns is not None:
-            gap = acc.t_ns - prev.end_ns
-            need = (
-                (adns.T_SWW_NS if acc.write else adns.T_SWR_NS)
-                if prev.write
-                else (adns.T_SRW_NS if acc.write else adns.T_SRR_NS)
-            )
-            if gap < need:
-                name = ("tSWW" if acc.write else "tSWR") if prev.write else ("tSRW" if acc.write else "tSRR")
-                yield me.finding(
-                    acc.ev,
+        for name, gap, need in _timing_breaks(prev, acc):
+            if name == "tSRAD":
+                message = f"tSRAD: data of 0x{acc.reg:02x} clocked {gap} ns after its address (at least {need} ns)"
+            else:
+                assert prev is not None
+                message = (
                     f"{name}: {gap} ns after the {'write' if prev.write else 'read'} of 0x{prev.reg:02x}, before the "
-                    f"access to 0x{acc.reg:02x} (at least {need} ns)",
-                    gap_ns=gap,
-                    need_ns=need,
+                    f"access to 0x{acc.reg:02x} (at least {need} ns)"
                 )
-        if not acc.write and acc.addr_edge_ns is not None and acc.data_ns is not None:
-            gap = acc.data_ns - acc.addr_edge_ns
-            need = adns.t_srad_ns(acc.reg)
-            if gap < need:
-                yield me.finding(
-                    acc.ev,
-                    f"tSRAD: data of 0x{acc.reg:02x} clocked {gap} ns after its address (at least {need} ns)",
-                    gap_ns=gap,
-                    need_ns=need,
-                )
+            yield me.finding(acc.ev, message, gap_ns=gap, need_ns=need)
+
+
+def _timing_breaks(prev: SpiAccess | None, acc: SpiAccess) -> list[tuple[str, int, int]]:
+    """The serial-port minimums (ADNS-TIME-1, ADNS-TIME-2) that ``acc`` breaks, as (name, gap,
+    need): the delay after the previous access, then tSRAD before a read's data."""
+    out = []
+    if prev is not None and prev.end_ns is not None:
+        gap = acc.t_ns - prev.end_ns
+        need = (
+            (adns.T_SWW_NS if acc.write else adns.T_SWR_NS)
+            if prev.write
+            else (adns.T_SRW_NS if acc.write else adns.T_SRR_NS)
+        )
+        if gap < need:
+            out.append(
+                (("tSWW" if acc.write else "tSWR") if prev.write else ("tSRW" if acc.write else "tSRR"), gap, need)
+            )
+    if not acc.write and acc.addr_edge_ns is not None and acc.data_ns is not None:
+        gap = acc.data_ns - acc.addr_edge_ns
+        if gap < adns.t_srad_ns(acc.reg):
+            out.append(("tSRAD", gap, adns.t_srad_ns(acc.reg)))
+    return out
 
 
 @rule(

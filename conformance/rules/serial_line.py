@@ -96,8 +96,8 @@ def _serial_line_settings(events: Sequence[Event], ctx: Context) -> Iterator[Fin
             continue
         if host is None or device is None:
             continue
-        if host == device:
-            reported.pop(port, None)
+        if host == device or _extra_stop_bits_only(host, device):
+            reported.pop(port, None)  # UART-RX-2: a 2-stop-bit sender is always readable at 1 stop bit
             continue
         if reported.get(port) == host.describe():
             continue
@@ -134,6 +134,15 @@ def _serial_clean_reception(events: Sequence[Event], ctx: Context) -> Iterator[F
             f"device UART received {ev.get('rx', '?')} with {what}",
             why=ev.get("why"),
         )
+
+
+def _extra_stop_bits_only(host: LineConfig, device: LineConfig) -> bool:
+    """The host sends more stop bits than the device's receiver needs and agrees on the rest: the
+    extra stop bit is idle line to a receiver that checks only the first (UART-RX-2), so the part
+    reads every byte (a Tic at 9600 8N1 written to at 8N2). Fewer stop bits stay a finding: a
+    2-stop-bit receiver gets them only when the bytes have gaps."""
+    same = (host.baud, host.bits, host.parity) == (device.baud, device.bits, device.parity)
+    return same and host.stop > device.stop
 
 
 def _only_stop_bits_differ(lines: _Lines, port: str) -> bool:

@@ -255,7 +255,10 @@ def _safe_start(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     "while waiting for a move or ranging; get variable does not count",
 )
 def _command_timeout(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
+    """One finding per lapse: the first command after it is the evidence; the get-variable polls
+    that follow in the same lapse (no keep-alives, TIC-DEC-1) are the same timeout."""
     states: dict[str, TicState] = {}
+    reported: dict[str, int] = {}  # key -> the last keep-alive whose lapse is already a finding
     me = _command_timeout
     for c in tic_commands(events, ctx):
         if c.cmd is None:
@@ -263,7 +266,8 @@ def _command_timeout(events: Sequence[Event], ctx: Context) -> Iterator[Finding]
         st = states.setdefault(c.key, TicState())
         last, holding, moving_until = st.last_keepalive, st.holding, st.arrival
         apply(st, c)
-        if holding and last is not None and c.t_ns - last >= TIMEOUT_NS:
+        if holding and last is not None and c.t_ns - last >= TIMEOUT_NS and reported.get(c.key) != last:
+            reported[c.key] = last
             yield me.finding(
                 c.ev,
                 f"no keep-alive to {c.key} for {ms(c.t_ns - last)} (timeout {ms(TIMEOUT_NS)}): the Tic stopped with "
@@ -273,7 +277,8 @@ def _command_timeout(events: Sequence[Event], ctx: Context) -> Iterator[Finding]
             )
     end = host_activity_end(events)
     for key, st in states.items():
-        if st.holding and st.last_keepalive is not None and min(st.arrival, end) - st.last_keepalive >= TIMEOUT_NS:
+        lapsed = st.last_keepalive is not None and min(st.arrival, end) - st.last_keepalive >= TIMEOUT_NS
+        if st.holding and lapsed and reported.get(key) != st.last_keepalive:
             yield me.finding(
                 st.last_keepalive + TIMEOUT_NS,
                 f"{key} timed out while its shaft was still moving (last keep-alive {ms(st.last_keepalive)})",
