@@ -108,6 +108,11 @@ def test_the_command_timeout_while_the_motor_holds():
         polls.host(t * MS, "tic", "a12204")
     polls.host(1400 * MS, "tic", "8c").host(2400 * MS, "tic", "a12204").host(2500 * MS, "tic", "a12204")
     assert hits(polls, "tic-command-timeout") == [1001 * MS, 2400 * MS]
+    # a host that sets a move and exits: the move's end, not the host's, is the horizon
+    # (TIC-DEC-7 power-up speed 2,000,000 and accel 40,000: 1600 microsteps take 8.5 s, 50 take 0.5 s)
+    for steps, found in ((1600, [1 * MS + 1000 * MS]), (50, [])):
+        b = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", "85").host(1 * MS, "tic", tic32(0xE0, steps))
+        assert hits(b, "tic-command-timeout") == found, steps
 
 
 def move(ping_after_ns: int, *, read_at: int | None = None, read_pos: int = 100) -> TraceBuilder:
@@ -285,6 +290,24 @@ def test_device_ignores_are_findings_except_the_busy_nak_a_poll_expects():
     b.note(2 * MS, "i2c", "ignored", device="srf02@0xe0", why="address NAK while ranging")
     (f,) = check_trace(b.events, ["device-ignored"])
     assert f.t_ns == 1 * MS and f.severity == "warning"
+
+
+def test_a_busy_ranger_dropping_another_rangers_frame_is_no_finding():
+    # SRF02-SER-2 / SRF02-SER-3: every ranger hears every frame on the bus and takes only its
+    # own; ranger 0, busy (SRF02-DEC-5), drops ranger 1's "01 51" and loses nothing by it
+    def bus(frames: str) -> TraceBuilder:
+        b = TraceBuilder().host(1 * MS, "srf02", frames, line="9600 8N2")
+        why = "bytes while ranging"
+        return b.note(4 * MS, "srf02", "ignored", device="srf02@0", why=why, data=frames[4:], busy_until_ns=66 * MS)
+
+    assert grep_rules(bus("00510151")) == set()
+    assert grep_rules(bus("0051005e")) == {"device-ignored", "srf02-serial-wait"}  # its own frame: lost
+    assert grep_rules(bus("00510151005e")) == {"device-ignored", "srf02-serial-wait"}  # one of them its own
+    assert grep_rules(bus("00510151").host(70 * MS, "srf02", "005e")) == set()  # after its ranging
+
+
+def grep_rules(b: TraceBuilder) -> set[str]:
+    return {f.rule for f in check_trace(b.events, ["device-ignored", "srf02-serial-wait", "srf02-busy-command"])}
 
 
 def test_injected_faults_are_information():

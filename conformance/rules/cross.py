@@ -34,7 +34,7 @@ EXPECTED_IGNORES = ("address NAK while ranging",)
     "did not read",
 )
 def _ignored(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
-    for ev in events:
+    for ev in _for_others_dropped(events):
         if ev["kind"] != "ignored" or str(ev.get("why", "")) in EXPECTED_IGNORES:
             continue
         who = ev.get("device", ev["port"])
@@ -44,6 +44,25 @@ def _ignored(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
             device=who,
             why=ev.get("why"),
         )
+
+
+def _for_others_dropped(events: Sequence[Event]) -> Iterator[Event]:
+    """The events less a busy serial SRF02's "bytes while ranging" note when the host sent that
+    ranger no frame during its ranging: on one bus every ranger hears every frame and takes only
+    its own (SRF02-SER-2, SRF02-SER-3), so ranger 0 dropping ranger 1's frame while it ranges
+    loses nothing; a frame of its own sent then is srf02-busy-command's, and stays one here."""
+    refused: dict[tuple[str, str], list[int]] = {}  # (port, ranger) -> times of its frames it was too busy for
+    for c in srf02_rules.commands(events):
+        if not c.i2c and not c.accepted:
+            refused.setdefault((c.port, c.name), []).append(c.t_ns)
+    for ev in events:
+        until = ev.get("busy_until_ns")
+        if ev["kind"] == "ignored" and ev.get("why") == "bytes while ranging" and isinstance(until, int):
+            since = until - srf02_rules.RANGING_NS
+            own = refused.get((str(ev["port"]), str(ev.get("device"))), [])
+            if not any(since <= t <= ev["t_ns"] for t in own):
+                continue
+        yield ev
 
 
 @rule(

@@ -275,13 +275,18 @@ def _command_timeout(events: Sequence[Event], ctx: Context) -> Iterator[Finding]
                 last_keepalive_ns=last,
                 **_ev(c),
             )
+    # the trace ends with the host (exec, conform, serve): no keep-alive comes after it, so a move
+    # that ends more than the timeout after the last one is cut short even when the host stopped
+    # at once (a script that sets a long move and exits); a set velocity runs until the host's end
     end = host_activity_end(events)
     for key, st in states.items():
-        lapsed = st.last_keepalive is not None and min(st.arrival, end) - st.last_keepalive >= TIMEOUT_NS
+        horizon = st.arrival if st.arrival != math.inf else end
+        lapsed = st.last_keepalive is not None and horizon - st.last_keepalive >= TIMEOUT_NS
         if st.holding and lapsed and reported.get(key) != st.last_keepalive:
             yield me.finding(
                 st.last_keepalive + TIMEOUT_NS,
-                f"{key} timed out while its shaft was still moving (last keep-alive {ms(st.last_keepalive)})",
+                f"{key} timed out while its shaft was still moving (last keep-alive {ms(st.last_keepalive)}, the "
+                f"move ends at {ms(int(horizon))}): it stops with a command-timeout error short of its target",
                 port=key.split(":")[0],
                 tic=key,
             )
