@@ -264,6 +264,27 @@ def test_a_motion_byte_clocked_before_tsrad_is_no_evidence_of_an_overflow():
     )  # after a write, tSWR kept: a real OVF
 
 
+def test_an_overflow_after_one_stall_of_a_fast_enough_loop_is_a_warning():
+    # ADNS-MOT-4: an overflow loses counts either way; ADNS-DRV-1: 127 counts at 0.5 m/s and
+    # 400 cpi is 16.13 ms. A loop polling every 5 ms that stalls once (2 x its median or more)
+    # is a warning with the gap in evidence; a loop slower than 16.13 ms stays an error
+    def loop(period_ms: float, n: int, stall_ms: float) -> TraceBuilder:
+        b, t = TraceBuilder(), 1 * MS
+        for i in range(n):
+            t += int((stall_ms if i == n - 1 else period_ms) * MS)
+            b.spi(t, "02").spi(t + 100 * US, "00", "90" if i == n - 1 else "00")
+        return b
+
+    def severities(b: TraceBuilder) -> list[str]:
+        return [f.severity for f in check_trace(b.events, ["adns-no-overflow"])]
+
+    assert severities(loop(5, 20, 9.99)) == ["error"]
+    (f,) = check_trace(loop(5, 20, 10).events, ["adns-no-overflow"])
+    assert f.severity == "warning" and f.evidence["gap_ns"] == 10 * MS and f.evidence["interval_ns"] == 5 * MS
+    assert severities(loop(16.2, 20, 40)) == ["error"]  # the loop itself is too slow
+    assert severities(loop(16.1, 20, 40)) == ["warning"]
+
+
 def test_spi_mode_3_and_at_most_2_mhz():
     # ADNS-SPI-1
     assert hits(TraceBuilder().spi(1 * MS, "8a10", speed_hz=2_000_000), "adns-spi-mode") == []

@@ -40,18 +40,53 @@ def _motion_byte(acc: SpiAccess) -> int | None:
 def _no_overflow(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     """A Motion byte clocked out before its delays (tSRAD, tSWR, tSRR) is not the register's value
     but whatever MISO held (ADNS-TIME-1, ADNS-DEC-1: the previous byte): adns-timing's finding,
-    never evidence of an overflow (a stale Product_ID 0x17 has the OVF bit set)."""
+    never evidence of an overflow (a stale Product_ID 0x17 has the OVF bit set).
+
+    Each finding says how long before it the previous Motion read was and what the loop's median
+    interval is. An overflow right after one stall of a loop that otherwise polls within
+    ADNS-DRV-1's interval (the host not scheduled for a while: it happens to a Python loop on a
+    loaded machine) is a warning: the counts are lost, but the loop is right; one in a loop that
+    polls too slowly is an error."""
+    me = _no_overflow
     last: dict[str, SpiAccess] = {}
+    cpi: dict[str, int] = {}
+    polls: dict[str, list[tuple[SpiAccess, int]]] = {}  # port -> Motion reads (on time) and the cpi in force
+    overflows: list[tuple[SpiAccess, int, int]] = []  # access, motion byte, index in its port's polls
     for acc in spi_accesses(events):
         prev, last[acc.port] = last.get(acc.port), acc
+        if acc.write and acc.reg == adns.CONFIGURATION_BITS and acc.data:
+            cpi[acc.port] = adns.cpi_from_config(acc.data[0])
         motion = _motion_byte(acc)
-        if motion is not None and motion & adns.MOTION_OVF and not _timing_breaks(prev, acc):
-            yield _no_overflow.finding(
-                acc.ev,
-                "Motion reported OVF: the host polled too slowly and counts were clamped",
-                register=f"0x{acc.reg:02x}",
-                value=f"0x{motion:02x}",
-            )
+        if motion is None or _timing_breaks(prev, acc):
+            continue
+        seq = polls.setdefault(acc.port, [])
+        seq.append((acc, cpi.get(acc.port, 400)))
+        if motion & adns.MOTION_OVF:
+            overflows.append((acc, motion, len(seq) - 1))
+    for acc, motion, i in overflows:
+        seq = polls[acc.port]
+        gaps = [b.t_ns - a.t_ns for (a, _), (b, _) in itertools.pairwise(seq)]
+        gap = acc.t_ns - seq[i - 1][0].t_ns if i else None
+        typical = int(statistics.median(gaps)) if len(gaps) >= 2 else None
+        limit = _limit_ns(seq[i][1], adns.counts_from_m(DESIGN_SPEED_M_S, seq[i][1]))
+        stall = gap is not None and typical is not None and typical <= limit and gap >= 2 * typical
+        where = f" {ms(gap)} after the previous Motion read" if gap is not None else ""
+        loop = f" (the loop's median interval {ms(typical)})" if typical is not None else ""
+        yield me.finding(
+            acc.ev,
+            f"Motion reported OVF{where}{loop}: "
+            + (
+                "the host stalled once and counts were lost (the loop itself is fast enough)"
+                if stall
+                else "the host polled too slowly and counts were clamped"
+            ),
+            severity="warning" if stall else None,
+            register=f"0x{acc.reg:02x}",
+            value=f"0x{motion:02x}",
+            gap_ns=gap,
+            interval_ns=typical,
+            limit_ns=limit,
+        )
 
 
 @rule(
