@@ -94,6 +94,19 @@ def test_a_target_needs_exit_safe_start_and_again_after_the_timeout_ran_out():
     assert hits(deenergized, "tic-safe-start") == [1 * MS]
 
 
+def test_a_target_after_a_timeout_lapse_names_the_lapse_even_when_polls_came_in_it():
+    # TIC-ERR-3: the command timeout's soft error sets the safe-start violation again; the host
+    # did exit safe start once, so "never exited" would send its author the wrong way (TIC-DEC-1:
+    # the get-variable polls in the lapse are no keep-alives)
+    b = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", "85").host(2 * MS, "tic", tic32(0xE0, 800))
+    b.host(500 * MS, "tic", "a12204").host(1500 * MS, "tic", "a12204").host(1600 * MS, "tic", tic32(0xE0, 0))
+    (f,) = check_trace(b.events, ["tic-safe-start"])
+    assert f.t_ns == 1600 * MS and "timeout ran out at 1002.000 ms" in f.message, f.message
+    never = TraceBuilder().host(0, "tic", "85").host(1 * MS, "tic", tic32(0xE0, 10))
+    (g,) = check_trace(never.events, ["tic-safe-start"])
+    assert "never exited" in g.message
+
+
 def test_the_command_timeout_while_the_motor_holds():
     # TIC-SET-2: 1000 ms; TIC-DEC-1: get variable (A1) is no keep-alive
     for gap, found in ((999 * MS, []), (1000 * MS, [1 * MS + 1000 * MS])):

@@ -227,23 +227,28 @@ def _packet_format(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
 )
 def _safe_start(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     states: dict[str, TicState] = {}
+    exited: dict[str, int] = {}  # key -> the last exit safe start (the lapse may come after it)
     me = _safe_start
     for c in tic_commands(events, ctx):
         if c.cmd is None:
             continue
         st = states.setdefault(c.key, TicState())
         if c.cmd in TARGETS and not (c.cmd == T.SET_TARGET_VELOCITY and c.value == 0):
-            exited_before = st.safe_start_exited
             lapse(st, c.t_ns)
             if not st.safe_start_exited:
+                last_exit = exited.get(c.key)
                 why = (
                     f"the command timeout ran out at {ms(st.lapsed_at)} and safe start was not exited again"
-                    if st.lapsed_at is not None and exited_before
+                    if st.lapsed_at is not None and last_exit is not None and st.lapsed_at > last_exit
                     else "safe start was never exited"
+                    if last_exit is None
+                    else "safe start was entered again"
                 )
                 yield me.finding(c.ev, f"{_cmd_name(c)} on {c.key} while safe start holds the motor: {why}", **_ev(c))
             elif not st.energized:
                 yield me.finding(c.ev, f"{_cmd_name(c)} on {c.key} while de-energized", **_ev(c))
+        if c.cmd == T.EXIT_SAFE_START:
+            exited[c.key] = c.t_ns
         apply(st, c)
 
 
