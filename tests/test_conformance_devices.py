@@ -107,6 +107,27 @@ def test_a_target_after_a_timeout_lapse_names_the_lapse_even_when_polls_came_in_
     assert "never exited" in g.message
 
 
+def test_a_spin_stopped_with_velocity_0_decelerates_before_the_ping():
+    # TIC-DEC-4 / TIC-CMD-2 with the power-up values (TIC-DEC-7): 200 steps/s reached after
+    # 0.5 s at 400 steps/s^2; "set target velocity 0" slows at the same rate: 500 ms to a stop
+    def spin_then_ping(ping_after_ms: float, *reads: tuple[float, int]) -> list[int]:
+        b = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", tic32(0xE3, 2_000_000))
+        for t in (300, 600, 900):
+            b.host(t * MS, "tic", "8c")
+        b.host(1000 * MS, "tic", tic32(0xE3, 0))
+        for t_ms, velocity in reads:
+            b.host(int(t_ms * MS), "tic", "a12604").dev(
+                int(t_ms * MS) + 2 * MS, "tic", velocity.to_bytes(4, "little", signed=True).hex(), "tic"
+            )
+        b.host(1000 * MS + int(ping_after_ms * MS), "srf02", "0051")
+        return hits(b, "tic-still-while-ranging")
+
+    assert spin_then_ping(499.9) == [int(1499.9 * MS)]
+    assert spin_then_ping(500) == []
+    assert spin_then_ping(120, (1100, 0)) == []  # the host read current velocity 0: stopped
+    assert spin_then_ping(120, (1100, 4000)) == [1120 * MS]  # still turning
+
+
 def test_the_command_timeout_while_the_motor_holds():
     # TIC-SET-2: 1000 ms; TIC-DEC-1: get variable (A1) is no keep-alive
     for gap, found in ((999 * MS, []), (1000 * MS, [1 * MS + 1000 * MS])):

@@ -67,6 +67,10 @@ class TicState:
     zero: int = 0
     holding: bool = False  # a target was set and the motor should hold
     pending: TicCmd | None = None  # a target stored while not normal, obeyed once it is (TIC-DEC-2, TIC-ERR-6)
+    velocity: int = 0  # the target velocity in force (0: position mode or stopped)
+    velocity_ns: int = 0  # when it was set
+    stopping: bool = False  # decelerating after "set target velocity 0" from a spin
+    position_known: bool = True  # False after a spin until a target or a position read says where it is
 
     def moving(self, t: int) -> bool:
         return t < self.arrival
@@ -134,8 +138,9 @@ def apply(state: TicState, c: TicCmd, timeout_ns: int = TIMEOUT_NS) -> None:
         state.step_mode = int(value)
     elif cmd == T.HALT_AND_SET_POSITION:
         state.position, state.arrival, state.zero = int(value), t, 0
+        state.velocity, state.stopping, state.position_known = 0, False, True
     elif cmd == T.HALT_AND_HOLD:
-        state.arrival = min(state.arrival, t)
+        state.arrival, state.velocity, state.stopping = min(state.arrival, t), 0, False
     elif cmd in TARGETS:
         if state.safe_start_exited and state.energized:
             _move(state, c)
@@ -146,19 +151,51 @@ def apply(state: TicState, c: TicCmd, timeout_ns: int = TIMEOUT_NS) -> None:
 def _move(state: TicState, c: TicCmd) -> None:
     t = c.t_ns
     state.target_ns, state.holding = t, True
-    if c.cmd == T.SET_TARGET_VELOCITY:
-        state.arrival = math.inf if c.value else min(state.arrival, float(t))
+    spinning = state.velocity != 0 and state.arrival == math.inf
+    if c.cmd == T.SET_TARGET_VELOCITY and c.value:
+        state.arrival, state.velocity, state.velocity_ns, state.stopping = math.inf, int(c.value), t, False
+        state.position_known = False
+    elif c.cmd == T.SET_TARGET_VELOCITY:
+        # from a spin the Tic decelerates to a stop at max decel (TIC-DEC-4), it does not halt
+        state.arrival = t + stop_time_ns(state, t) if spinning else min(state.arrival, float(t))
+        state.velocity, state.stopping = 0, spinning
     else:
         distance = abs(int(c.value) - state.position)
         state.arrival = t + move_time_ns(distance, state.max_speed, state.start_speed, state.accel, state.decel)
-        state.position = int(c.value)
+        state.position, state.velocity, state.stopping, state.position_known = int(c.value), 0, False, True
+
+
+def stop_time_ns(state: TicState, t: int) -> float:
+    """How long a Tic spinning at its target velocity takes to stop after "set target velocity
+    0" at ``t``: it reached min(|velocity|, max speed) at max accel from the starting speed and
+    slows at max decel (0: the accel) down to the starting speed, below which it stops at once
+    (TIC-DEC-4, units TIC-CMD-2)."""
+    v_set = min(abs(state.velocity), state.max_speed) / T.SPEED_UNITS_PER_STEP_S
+    v0 = min(state.start_speed, state.max_speed) / T.SPEED_UNITS_PER_STEP_S
+    a = max(state.accel, 1) / T.ACCEL_UNITS_PER_STEP_S2
+    d = max(state.decel or state.accel, 1) / T.ACCEL_UNITS_PER_STEP_S2
+    v_now = min(v_set, v0 + a * (t - state.velocity_ns) / 1e9)
+    return max(0.0, v_now - v0) / d * 1e9
+
+
+def _i32_at(r: TicRead, var: int) -> int | None:
+    at = var - r.offset
+    return int.from_bytes(r.data[at : at + 4], "little", signed=True) if 0 <= at <= len(r.data) - 4 else None
 
 
 def see_read(state: TicState, r: TicRead) -> None:
-    """A current-position read confirms arrival, or shows the shaft still on its way."""
-    if r.offset != T.Var.CURRENT_POSITION or len(r.data) < 4:
+    """A current-position read (alone or in a block, TIC-VAR-1) confirms arrival, or shows the
+    shaft still on its way; while stopping from a spin, a current-velocity read of 0 confirms
+    the stop."""
+    if state.stopping and _i32_at(r, T.Var.CURRENT_VELOCITY) == 0:
+        state.arrival, state.stopping = min(state.arrival, r.t_ns), False
+    pos = _i32_at(r, T.Var.CURRENT_POSITION)
+    if pos is None or state.stopping or state.velocity:
         return
-    pos = int.from_bytes(r.data[:4], "little", signed=True)
+    if not state.position_known:  # after a spin: where it stopped, learnt once it has
+        if state.arrival <= r.t_ns:
+            state.position, state.position_known = pos, True
+        return
     if pos == state.position:
         state.arrival = min(state.arrival, r.t_ns)
     elif state.arrival <= r.t_ns:
@@ -332,10 +369,15 @@ def _still_wire(events: Sequence[Event], ctx: Context) -> Iterator[Finding]:
     for kind, obj, st, key in _shaft_check(events, ctx):
         if kind == "ping":
             left = st.arrival - obj.t_ns
-            when = "it is turning at a set velocity" if left == math.inf else f"it arrives in {ms(int(left))}"
+            if st.stopping:
+                what = f"slows its shaft to a stop after a spin (stopped in {ms(int(left))})"
+            elif left == math.inf:
+                what = "turns its shaft" + (" at a set velocity" if st.velocity else f" towards {st.position}")
+            else:
+                what = f"moves its shaft to {st.position} (it arrives in {ms(int(left))})"
             yield me.finding(
                 obj.ev,
-                f"ranging on {obj.name} while {key} moves its shaft to {st.position} ({when}): the reading is smeared",
+                f"ranging on {obj.name} while {key} {what}: the reading is smeared",
                 tic=key,
                 target=st.position,
                 target_ns=st.target_ns,
