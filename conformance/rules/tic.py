@@ -322,12 +322,14 @@ def _command_timeout(events: Sequence[Event], ctx: Context) -> Iterator[Finding]
     # at once (a script that sets a long move and exits); a set velocity runs until the host's end
     end = host_activity_end(events)
     for key, st in states.items():
+        last = st.last_keepalive
+        if last is None or not st.holding or reported.get(key) == last:
+            continue
         horizon = st.arrival if st.arrival != math.inf else end
-        lapsed = st.last_keepalive is not None and horizon - st.last_keepalive >= TIMEOUT_NS
-        if st.holding and lapsed and reported.get(key) != st.last_keepalive:
+        if horizon - last >= TIMEOUT_NS:
             yield me.finding(
-                st.last_keepalive + TIMEOUT_NS,
-                f"{key} timed out while its shaft was still moving (last keep-alive {ms(st.last_keepalive)}, the "
+                last + TIMEOUT_NS,
+                f"{key} timed out while its shaft was still moving (last keep-alive {ms(last)}, the "
                 f"move ends at {ms(int(horizon))}): it stops with a command-timeout error short of its target",
                 port=key.split(":")[0],
                 tic=key,
