@@ -426,9 +426,10 @@ def test_an_unexpected_exception_from_the_console_script_has_no_traceback(tmp_pa
 
 def test_a_reader_that_closes_the_pipe_ends_the_command_quietly_with_141(tmp_path):
     """``sonarhil trace show T | head -1``: the writer stops as shell tools do (128 + SIGPIPE),
-    without a Broken pipe error line. The listing of a one-stop run is far beyond a pipe's buffer."""
+    without a Broken pipe error line. The listing of paper-fig3's tour (about 0.9 MB; one stop's
+    is 63 kB) is far beyond a pipe's 64 KiB buffer, so the writer meets the closed pipe."""
     out = tmp_path / "run"
-    assert cli.main(["run", "paper-fig3", "--stops", "1", "--no-calibrate", "--no-progress", "--out", str(out)]) == 0
+    assert cli.main(["run", "paper-fig3", "--no-calibrate", "--no-progress", "--out", str(out)]) == 0
     proc = subprocess.Popen(
         [sys.executable, "-m", "sonarhil", "trace", "show", str(out / "trace.jsonl")],
         stdout=subprocess.PIPE,

@@ -29,7 +29,7 @@ def hits(b: TraceBuilder, rule: str, header: dict | None = None) -> list[int]:
 def defined_facts() -> set[str]:
     ids = set()
     for page in (ROOT / "docs" / "devices").glob("*.md"):
-        ids |= set(re.findall(r"^\| ((?:SRF02|TIC|CMPS03|ADNS|UART)-[A-Z0-9]+-\d+) \|", page.read_text(), re.M))
+        ids |= set(re.findall(r"^\| ((?:SRF02|TIC|CMPS03|ADNS|UART|STEP)-[A-Z0-9]+-\d+) \|", page.read_text(), re.M))
     return ids
 
 

@@ -146,7 +146,10 @@ def test_the_zoo_covers_every_rule_and_every_device(zoo, capsys):
         )
     assert len(buggy) >= 20 and len(refs) >= 6
     assert {p.path.suffix for p in buggy} == {".py", ".c"}
-    assert set(RULES) <= {p.expect for p in buggy}, set(RULES) - {p.expect for p in buggy}
+    # the bare stepper's rule judges firmware traces: its buggy programs are the firmware
+    # variants of tests/test_firmware.py (a wrong phase order, stepping faster than pull-in)
+    host_rules = set(RULES) - {"stepper-phase-sequence"}
+    assert host_rules <= {p.expect for p in buggy}, host_rules - {p.expect for p in buggy}
     # a reference per device: the serial and I2C SRF02, the Tic on serial and I2C, the compass, the mouse
     text = " ".join(p.path.read_text() for p in refs)
     for needle in ("0x5E", "I2C_SLAVE, 0x70", "0xA1, 0x22", ".addr = 14", "0x60", "spi.mode = 3"):
