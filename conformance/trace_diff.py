@@ -83,15 +83,19 @@ def items_by_port(
     ignore_kinds: Iterable[str] = (),
     ports: Iterable[str] | None = None,
     bus_only: bool = False,
+    seen: set[str] | None = None,
 ) -> dict[str, list[Item]]:
     """Each port's items in recorded order (see the module doc); ``bus_only``: only serial, I2C
-    and SPI events, and only their wire content (`BUS_FIELDS`)."""
+    and SPI events, and only their wire content (`BUS_FIELDS`). ``seen`` collects every port
+    the trace has, filtered or not (a ``--port`` that names none of them is a mistake)."""
     fields, kinds = frozenset(ignore_fields), frozenset(ignore_kinds)
     wanted = None if ports is None else frozenset(ports)
     describer = Describer()
     out: dict[str, list[Item]] = {}
     for ev in events:
         text = describer.describe(ev)
+        if seen is not None:
+            seen.add(ev["port"])
         if ev["kind"] in kinds or (wanted is not None and ev["port"] not in wanted):
             continue
         if bus_only and ev["kind"] not in BUS_FIELDS:
@@ -156,6 +160,13 @@ def _opcodes(a: list[str], b: list[str]) -> list[tuple[str, int, int, int, int]]
     return out
 
 
+def _us(ns: int, sign: str = "") -> str:
+    """Nanoseconds as microseconds to the ns, never in exponent form (``:g`` wrote a 192 s
+    difference as 1.92449e+08)."""
+    text = f"{ns / 1000:{sign}.3f}".rstrip("0").rstrip(".")
+    return text if text not in ("", "+", "-") else "0"
+
+
 def _line(side: str, item: Item) -> str:
     raw = hex_summary(item.event)
     if item.byte is not None:
@@ -169,10 +180,10 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     lines: list[str] = []
     if first is None:
         total = sum(s.equal for s in result.ports.values())
-        within = "in content" if tolerance_ns >= 1 << 62 else f"within {tolerance_ns / 1000:g} us"
+        within = "in content" if tolerance_ns >= 1 << 62 else f"within {_us(tolerance_ns)} us"
         worst = max((s.max_dt_ns for s in result.ports.values()), default=0)
         lines.append(
-            f"equal: {total} items on {len(result.ports)} ports {within} (largest time difference {worst / 1000:g} us)"
+            f"equal: {total} items on {len(result.ports)} ports {within} (largest time difference {_us(worst)} us)"
         )
         return lines
     anchor = first.a or first.b
@@ -191,7 +202,7 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
         lines.append(_line("+", first.b))
     if first.what == "time" and first.a is not None and first.b is not None:
         lines.append(
-            f"  time differs by {(first.b.t_ns - first.a.t_ns) / 1000:+g} us (tolerance {tolerance_ns / 1000:g} us)"
+            f"  time differs by {_us(first.b.t_ns - first.a.t_ns, '+')} us (tolerance {_us(tolerance_ns)} us)"
         )
     lines.append(f"('-' {name_a}, '+' {name_b})")
     lines.append(
@@ -201,7 +212,7 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     for port, s in result.ports.items():
         lines.append(
             f"{port:<10} {s.a:>6} {s.b:>6} {s.equal:>6} {s.changed:>8} {s.missing:>8} {s.extra:>6} {s.late:>6}  "
-            f"{s.max_dt_ns / 1000:g}"
+            f"{_us(s.max_dt_ns)}"
         )
     lines.append(f"{len(result.divergences)} differences")
     return lines

@@ -168,8 +168,12 @@ def diff(args: argparse.Namespace) -> int:
         raise ValueError("--tolerance-us must be >= 0")
     kinds = [x.split("=", 1)[1] for x in args.ignore if x.startswith("kind=")]
     fields = [x for x in args.ignore if not x.startswith("kind=")]
-    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port, "bus_only": args.bus_only}
+    seen: set[str] = set()
+    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port, "bus_only": args.bus_only, "seen": seen}
     a, b = _read_all(args.a, **kw), _read_all(args.b, **kw)
+    unknown = sorted(set(args.port or ()) - seen)
+    if unknown:  # a misspelt port would compare nothing and pass as "equal"
+        raise ValueError(f"--port {', '.join(unknown)}: in neither trace (ports: {', '.join(sorted(seen)) or 'none'})")
     tolerance_ns = args.tolerance_us * 1000
     result = diff_items(a, b, tolerance_ns)
     print("\n".join(report(result, args.a, args.b, tolerance_ns)))

@@ -87,7 +87,18 @@ def test_ignore_a_field_and_a_kind_and_select_a_port(capsys, tmp_path):
     b = write(tmp_path / "b.jsonl", head, events)
     assert run_diff(capsys, TRACES / "srf02-serial.jsonl", b)[0] == 1
     assert run_diff(capsys, TRACES / "srf02-serial.jsonl", b, "--ignore", "kind=truth", "--ignore", "why")[0] == 0
-    assert run_diff(capsys, TRACES / "srf02-serial.jsonl", b, "--port", "nowhere")[0] == 0
+    assert run_diff(capsys, TRACES / "srf02-serial.jsonl", b, "--port", "srf02", "--ignore", "kind=truth")[0] == 1
+
+
+def test_a_port_in_neither_trace_is_an_error_not_equal(capsys):
+    """A misspelt --port compared nothing and passed as "equal" (exit 0): a regression test
+    that could never fail. It is bad input: exit 2 with the ports the traces have."""
+    a = TRACES / "srf02-serial.jsonl"
+    assert cli.main(["trace", "diff", str(a), str(a), "--port", "srf2"]) == 2
+    err = capsys.readouterr().err
+    assert "--port srf2: in neither trace (ports: srf02)" in err and len(err.strip().splitlines()) == 1
+    # a port that is there but whose every event is ignored still compares (nothing differs)
+    assert cli.main(["trace", "diff", str(a), str(a), "--port", "srf02", "--ignore", "kind=serial"]) == 0
 
 
 def test_unreadable_is_exit_2(capsys, tmp_path):
@@ -95,3 +106,14 @@ def test_unreadable_is_exit_2(capsys, tmp_path):
     bad.write_text('{"format":"sonarhil-trace","version":1}\n{"t_ns":0}\n')
     assert cli.main(["trace", "diff", str(TRACES / "srf02-i2c.jsonl"), str(bad)]) == 2
     assert "line 2: event needs 'port'" in capsys.readouterr().err
+
+
+def test_time_differences_are_written_in_plain_microseconds(capsys, tmp_path):
+    """A shift of 200 s was printed as 2e+08 us; shifts read as plain numbers to the ns."""
+    head, events = lines_of(TRACES / "srf02-serial.jsonl")
+    for e in events[10:]:
+        e["t_ns"] += 200_000_000_001
+    code, out = run_diff(capsys, TRACES / "srf02-serial.jsonl", write(tmp_path / "b.jsonl", head, events))
+    assert code == 1 and "e+" not in out
+    assert "time differs by +200000000.001 us (tolerance 0 us)" in out
+    assert out.splitlines()[-2].endswith("  200000000.001")
