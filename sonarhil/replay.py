@@ -11,6 +11,7 @@ side into the device models (`conformance.trace_replay`) and compares what they 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 from emulators.bench import load_bench, resolve
@@ -90,6 +91,23 @@ def load_recording(path: str) -> Recording:
             raise ValueError(f"{path}: {exc}") from None
 
 
+_TTY = re.compile(r"(?<!\{)\{(\w+)_tty\}(?!\})")
+
+
+def _check_ttys(cmd: list[str], recording: Recording) -> None:
+    """A ``{srf02_tty}``/``{tic_tty}`` for a port the recording has no serial traffic on would
+    be replaced by an empty string (nothing serves it): the program then fails on a path ''
+    with its own traceback. Say so before starting anything."""
+    for arg in cmd:
+        for port in _TTY.findall(arg):
+            if port not in recording.serial:
+                have = ", ".join(sorted(recording.serial)) or "none"
+                raise ValueError(
+                    f"{{{port}_tty}}: the recording has no serial traffic on port {port} to serve "
+                    f"(its serial ports: {have})"
+                )
+
+
 def run(args: argparse.Namespace) -> int:
     _late_options(args)
     bench = resolve(load_bench(args.bench) if args.bench else {}, seed=args.seed, target_cm=args.target_cm)
@@ -102,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         return against_emulator(args.recording, bench, trace_path=args.trace, tolerance_ns=tolerance_ns)
     cmd = command_of(args, "sonarhil trace replay [options] TRACE -- CMD ARGS...")
     recording = load_recording(args.recording)
+    _check_ttys(cmd, recording)
     state = ReplayState()
     header = {"command": "trace replay", "recording": args.recording, "argv": cmd}
     try:

@@ -15,6 +15,7 @@ import pytest
 from emulators.buses.i2c import I2CMsg, I2CNak
 from emulators.devices.replay import Recording, ReplayI2CBus, ReplaySerial, ReplayState
 from protocol.trace import dumps, read_trace
+from sonarhil import cli
 
 HERE = Path(__file__).resolve().parent
 PROGRAM = [sys.executable, str(HERE / "replay_program.py"), "{srf02_tty}", "{i2c_bus}"]
@@ -126,3 +127,14 @@ def test_an_unreadable_recording_is_exit_2(tmp_path):
     bad.write_text(dumps({"format": "other"}) + "\n")
     proc = sonarhil("trace", "replay", str(bad), "--", "true")
     assert proc.returncode == 2 and "not a sonarhil-trace header" in proc.stderr
+
+
+def test_a_tty_placeholder_for_a_port_the_recording_lacks_is_exit_2(capsys):
+    """{srf02_tty} against a recording with no SRF02 serial traffic became '' and the program
+    died on an empty path with its own traceback (exit 1, "stopped early"); now a one-line
+    error before anything starts."""
+    i2c_only = str(HERE.parent / "traces" / "srf02-i2c.jsonl")
+    assert cli.main(["trace", "replay", i2c_only, "--", "true", "--port={srf02_tty}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("{srf02_tty}: the recording has no serial traffic on port srf02 to serve (its serial ports: none)")
+    assert len(err.splitlines()) == 1
