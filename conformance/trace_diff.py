@@ -201,9 +201,7 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     if first.b is not None:
         lines.append(_line("+", first.b))
     if first.what == "time" and first.a is not None and first.b is not None:
-        lines.append(
-            f"  time differs by {_us(first.b.t_ns - first.a.t_ns, '+')} us (tolerance {_us(tolerance_ns)} us)"
-        )
+        lines.append(f"  time differs by {_us(first.b.t_ns - first.a.t_ns, '+')} us (tolerance {_us(tolerance_ns)} us)")
     lines.append(f"('-' {name_a}, '+' {name_b})")
     lines.append(
         f"{'port':<10} {'A':>6} {'B':>6} {'equal':>6} {'changed':>8} {'missing':>8} {'extra':>6} {'late':>6}"

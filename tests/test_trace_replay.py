@@ -136,5 +136,6 @@ def test_a_tty_placeholder_for_a_port_the_recording_lacks_is_exit_2(capsys):
     i2c_only = str(HERE.parent / "traces" / "srf02-i2c.jsonl")
     assert cli.main(["trace", "replay", i2c_only, "--", "true", "--port={srf02_tty}"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.endswith("{srf02_tty}: the recording has no serial traffic on port srf02 to serve (its serial ports: none)")
+    assert "{srf02_tty}: the recording has no serial traffic on port srf02 to serve" in err
+    assert err.endswith("(its serial ports: none)")
     assert len(err.splitlines()) == 1
