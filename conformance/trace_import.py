@@ -10,7 +10,8 @@ so `sonarhil check` judges real hardware with the same rules:
   device-to-host wire, so RX is ``host>dev`` and TX is ``dev>host``. Back-to-back bytes (each
   starting within 1.5 frames of the previous one) make one ``serial`` event at the first
   byte's start bit, as the emulator records them. A ``line`` event with the settings given
-  opens each port.
+  opens each port. Parity and frame errors become ``violation`` events and a break a ``line``
+  break (`_serial`), so a capture at the wrong line settings is judged, not read as clean.
 - i2c, row Address/Data: Start, Address read/write, Data read/write, ACK/NACK, Start repeat,
   Stop become one ``i2c`` event per Start..Stop (``msgs`` one per address; an address NACK is
   ``{"op", "nak": true}`` and ``ack`` false), at the Start.
@@ -99,7 +100,7 @@ def decoder_args(groups: list[Group], lines: dict[str, str], spi_modes: dict[str
             parity = {"N": "none", "E": "even", "O": "odd", "M": "one", "S": "zero"}[cfg.parity]
             spec = f"uart:baudrate={cfg.baud}:data_bits={cfg.bits}:parity={parity}:stop_bits={float(cfg.stop)}"
             spec += "".join(f":{pin}={ch[s]}" for pin, s in (("rx", "h2d"), ("tx", "d2h")) if s in ch)
-            shown["uart"] = "rx-data:tx-data"
+            shown["uart"] = "rx-data:tx-data:rx-parity-err:tx-parity-err:rx-warnings:tx-warnings:rx-break:tx-break"
         elif g.kind == "i2c":
             spec = f"i2c:scl={ch['scl']}:sda={ch['sda']}"
             shown["i2c"] = "addr-data"
@@ -172,13 +173,51 @@ def parse_jsontrace(text: str) -> list[Annotation]:
     return [a for _, _, a in out]
 
 
+_LINE_ERRORS = {"Parity error": "parity", "Frame error": "framing"}  # sigrok uart annotation -> RxItem error
+_WHY = {"parity": "parity error", "framing": "framing error (stop bit read low)"}
+
+
 def _serial(anns: list[Annotation], port: str, cfg: LineConfig) -> list[dict[str, Any]]:
+    """Bytes, and what the receiving UART would have flagged: sigrok's "Parity error" and
+    "Frame error" become a ``violation`` on that byte, and a "Break condition" a ``line``
+    break plus a break ``violation`` (the 0x00 sigrok decodes inside it is not a byte the
+    host sent), as the emulator's own line records them (emulators.buses.serial_line), so
+    ``sonarhil check``'s serial-clean-reception judges a capture at the wrong settings."""
     events: list[dict[str, Any]] = []
     last: dict[str, tuple[dict[str, Any], int]] = {}
+    byte_end: dict[str, tuple[str, int]] = {}  # direction -> (the last byte's hex, its data bits' end)
+    flagged: dict[str, dict[str, Any]] = {}  # direction -> the violation of its last byte, if any
+    breaks: dict[str, int] = {}  # direction -> end of its last break
+    frame_tail = round((1 + cfg.stop + 1) * cfg.bit_ns)  # parity and stop bits, plus a bit of slack
     for a in anns:
+        direction = "host>dev" if a.row.startswith("RX") else "dev>host"
+        if a.row in ("RX break", "TX break") and a.text == "Break condition":
+            breaks[direction] = a.end_ns
+            line = {"why": "break", "duration_ns": a.end_ns - a.start_ns, **cfg.as_dict()}
+            events.append({"t_ns": a.start_ns, "port": port, "kind": "line", **line})
+            why = "break (line low longer than a frame)"
+            errors = ["framing", "break"]
+            events.append(_violation(a.end_ns, port, direction, "00", errors, why))
+            continue
+        if a.start_ns < breaks.get(direction, -1):
+            continue  # sigrok's 0x00 and frame error inside a break: the break says it
+        if a.text in _LINE_ERRORS and a.row in ("RX", "TX", "RX warnings", "TX warnings"):
+            byte = byte_end.get(direction)
+            if byte is None or a.start_ns - byte[1] > frame_tail:
+                continue
+            error = _LINE_ERRORS[a.text]
+            v = flagged.get(direction)
+            if v is None:
+                v = flagged[direction] = _violation(a.start_ns, port, direction, byte[0], [], "")
+                events.append(v)
+            if error not in v["errors"]:
+                v["errors"].append(error)
+                v["why"] = "; ".join(_WHY[e] for e in v["errors"]) + " (sigrok uart)"
+            continue
         if a.row not in ("RX", "TX") or not re.fullmatch(r"[0-9A-Fa-f]{2}", a.text):
             continue
-        direction = "host>dev" if a.row == "RX" else "dev>host"
+        byte_end[direction] = (a.text.lower(), a.end_ns)
+        flagged.pop(direction, None)
         start = a.start_ns - round(cfg.bit_ns)  # the annotation covers the data bits; the frame starts a bit earlier
         prev = last.get(direction)
         if prev is not None and start - prev[1] <= 1.5 * cfg.byte_ns:
@@ -191,6 +230,10 @@ def _serial(anns: list[Annotation], port: str, cfg: LineConfig) -> list[dict[str
         events.append(ev)
         last[direction] = (ev, start)
     return events
+
+
+def _violation(t_ns: int, port: str, direction: str, rx: str, errors: list[str], why: str) -> dict[str, Any]:
+    return {"t_ns": t_ns, "port": port, "kind": "violation", "dir": direction, "rx": rx, "errors": errors, "why": why}
 
 
 _ADDR = re.compile(r"Address (read|write): ([0-9A-Fa-f]+)")
@@ -278,7 +321,7 @@ def annotations_to_events(
         else:
             events += _spi(mine, g.port, spi_modes.get(g.port, 0))
     for ev in events:
-        ev["t_ns"] = max(0, ev["t_ns"] - t0_ns) if ev["kind"] != "line" else 0
+        ev["t_ns"] = max(0, ev["t_ns"] - t0_ns) if ev.get("why") != "capture" else 0
     events.sort(key=lambda e: e["t_ns"])
     return events
 

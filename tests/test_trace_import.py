@@ -151,3 +151,50 @@ def test_bad_captures_are_one_line_errors(tmp_path, capsys):
     assert "--port uart-1=srf02" in capsys.readouterr().err
     assert cli.main(["trace", "import", str(tmp_path / "none.sr"), "-o", str(tmp_path / "o.jsonl")]) == 2
     assert "no such capture file" in capsys.readouterr().err
+
+
+def test_a_host_at_the_wrong_line_settings_is_found_in_the_capture(tmp_path, capsys):
+    """A host sending 9600 8E1 to the SRF02 (SRF02-SER-1: 9600 8N2): sigrok's uart decoder at
+    the part's settings flags the frames (a 0x00's even-parity bit 0 lands on the first stop
+    bit: "Frame error"). The import dropped those annotations, so the capture read as clean
+    bytes and `sonarhil check` found nothing; now each is a violation, as the emulated line
+    records it, and serial-clean-reception reports it."""
+    head, *rest = (TRACES / "srf02-serial.jsonl").read_text().splitlines()
+    events = [json.loads(x) for x in rest]
+    for e in events:
+        if e["kind"] == "line" and "baud" in e:
+            e["parity"], e["stop"] = "E", 1
+        if e.get("line"):
+            e["line"] = "9600 8E1"
+    wrong = tmp_path / "wrong.jsonl"
+    wrong.write_text("\n".join([head, *map(dumps, events)]) + "\n")
+    for trace, bad in ((TRACES / "srf02-serial.jsonl", False), (wrong, True)):
+        imported = tmp_path / f"{trace.stem}.imported.jsonl"
+        assert cli.main(["trace", "import", str(to_vcd(trace, tmp_path)), "-o", str(imported)]) == 0
+        violations = [e for e in read_trace(imported).events if e["kind"] == "violation"]
+        assert bool(violations) == bad
+        capsys.readouterr()
+        assert cli.main(["check", str(imported), "--rule", "serial-clean-reception", "--json"]) == int(bad)
+    first = violations[0]
+    assert (first["dir"], first["rx"], first["errors"]) == ("host>dev", "00", ["framing"])
+    assert abs(first["t_ns"] - (events[2]["t_ns"] + 9 * 104_167)) < 2_000  # the 0x00's first stop bit
+
+
+def test_a_break_is_a_line_break_not_a_byte(tmp_path):
+    """sigrok decodes a break as a 0x00 with a frame error plus "Break condition"; the trace
+    says what the emulated line says: a break ``line`` event and its violation, no 0x00."""
+    head = dumps({"format": "sonarhil-trace", "version": 1, "rig": {}, "seed": 0})
+    events = [
+        {"t_ns": 1_000_000, "port": "srf02", "kind": "line", "why": "break", "duration_ns": 5_000_000},
+        {"t_ns": 7_000_000, "port": "srf02", "kind": "serial", "dir": "host>dev", "data": "005d"},
+    ]
+    trace = tmp_path / "brk.jsonl"
+    trace.write_text("\n".join([head, *map(dumps, events)]) + "\n")
+    imported = tmp_path / "i.jsonl"
+    assert cli.main(["trace", "import", str(to_vcd(trace, tmp_path)), "-o", str(imported)]) == 0
+    got = [(e["kind"], e.get("why"), e.get("data"), e.get("duration_ns")) for e in read_trace(imported).events]
+    assert got[1:] == [
+        ("line", "break", None, 5_000_000),
+        ("violation", "break (line low longer than a frame)", None, None),
+        ("serial", None, "005d", None),
+    ]
