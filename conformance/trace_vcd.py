@@ -24,11 +24,13 @@ transaction takes longer at 100 kHz than the emulated bus took), it is **shifted
 the earliest time the wires are free (one bit time / SCL period of idle after the previous
 one); the header comment says how many events were shifted and lists the first ones with
 their recorded and drawn times. Nothing is ever drawn earlier than recorded. Events are drawn
-in file order; an event recorded earlier than one before it on other wires is clamped to the
-time already written (also counted as shifted).
+in time order within a window of ``REORDER_NS`` (1 s of trace time; `in_time_order`): a trace
+whose ports interleave out of order in the file (a run's) is drawn at its recorded times; an
+event recorded earlier than what is already written beyond that window is clamped to the time
+already written (also counted as shifted).
 
-Two passes over the trace file (the first lays out, the second writes), each streaming:
-constant memory on any size.
+Two passes over the trace file (the first lays out, the second writes), each streaming: memory
+for one second of events, whatever the file's size.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from protocol.uart import LineConfig, encode, encode_break
 Edge = tuple[int, str, int]  # (t_ns, signal, level)
 DEFAULT_LINES = {"srf02": "9600 8N2", "tic": "9600 8N1"}
 NOTED = 20  # shifted events listed in the header comment
+REORDER_NS = 1_000_000_000  # events this much (trace time) out of file order are drawn in time order
 LEAD_NS = 10_000  # VCD time = trace time + this: every line is seen idle before its first edge
 
 
@@ -153,7 +156,9 @@ class _Drawer:
         config = self._config(ev, host)
         data = bytes.fromhex(ev["data"])
         start = self._start(sig, ev, 0)
-        self.free[sig] = start + len(data) * config.byte_ns
+        # the frames' exact span, as the emulated line books it (len x the rounded byte_ns ran
+        # a few ns past the next back-to-back write and counted it as shifted)
+        self.free[sig] = start + round(len(data) * config.frame_bits * config.bit_ns)
         return [(t, sig, lv) for t, lv in encode(data, config, start)]
 
     # --- I2C ----------------------------------------------------------------------------
@@ -278,11 +283,29 @@ def _edges(events: Iterable[dict[str, Any]], drawer: _Drawer) -> Iterator[Edge]:
     yield from drain(None)
 
 
+def in_time_order(events: Iterable[dict[str, Any]], window_ns: int = REORDER_NS) -> Iterator[dict[str, Any]]:
+    """The events sorted by ``t_ns`` (ties in file order) within a window: an event is let go
+    once one ``window_ns`` later has been read. Recorders write per port in time order but not
+    across ports (a run's trace has the Tic's start-up before the ADNS-3080's transfers at 0 ms,
+    and truth events seconds late); drawn in file order, the later-read port would be clamped
+    to the time already written. Memory: the events of one window. An event further out of
+    order than the window is still clamped, and counted as shifted."""
+    heap: list[tuple[int, int, dict[str, Any]]] = []
+    newest = 0
+    for seq, ev in enumerate(events):
+        newest = max(newest, ev["t_ns"])
+        heapq.heappush(heap, (ev["t_ns"], seq, ev))
+        while heap[0][0] <= newest - window_ns:
+            yield heapq.heappop(heap)[2]
+    while heap:
+        yield heapq.heappop(heap)[2]
+
+
 def layout(path: str | Path, options: Options) -> Layout:
     """Pass 1: the signals, their idle levels and the shifts."""
     result = Layout()
     with TraceStream(path) as stream:
-        for _ in _edges(stream, _Drawer(options, result)):
+        for _ in _edges(in_time_order(stream), _Drawer(options, result)):
             result.edges += 1
     return result
 
@@ -309,7 +332,7 @@ def export(path: str | Path, out: IO[str], options: Options | None = None) -> La
     }
     end = 0
     with TraceStream(path) as stream:
-        for t, sig, level in _edges(stream, _Drawer(options, Layout(init=dict(plan.init)))):
+        for t, sig, level in _edges(in_time_order(stream), _Drawer(options, Layout(init=dict(plan.init)))):
             end = t + LEAD_NS
             writer.change(variables[sig], end, level)
     writer.close(end + LEAD_NS)  # a last timestamp after the last edge: a reader sees the line settle

@@ -174,3 +174,47 @@ def test_vcd_refuses_an_unreadable_trace_without_writing(tmp_path, capsys):
     out = tmp_path / "o.vcd"
     assert cli.main(["trace", "vcd", str(tmp_path / "none.jsonl"), str(out)]) == 2
     assert not out.exists() and "no such trace file" in capsys.readouterr().err
+
+
+def _write(path: Path, events: list[dict]) -> Path:
+    head = {"format": "sonarhil-trace", "version": 1, "rig": {}, "seed": 0}
+    path.write_text("".join(json.dumps(x) + "\n" for x in [head, *events]))
+    return path
+
+
+# The first events of a `sonarhil run` trace (seed 1): the Tic's start-up at 9600 8N1, written
+# before the ADNS-3080's first transfers, which start at 0 (the file is not in time order).
+TIC_START = [
+    {"t_ns": 0, "port": "tic", "kind": "serial", "dir": "host>dev", "data": "85", "line": "9600 8N1"},
+    {"t_ns": 1041667, "port": "tic", "kind": "serial", "dir": "host>dev", "data": "83", "line": "9600 8N1"},
+    {"t_ns": 2083334, "port": "tic", "kind": "serial", "dir": "host>dev", "data": "ec0000000000", "line": "9600 8N1"},
+    {"t_ns": 8333334, "port": "tic", "kind": "serial", "dir": "host>dev", "data": "e603000d5b00", "line": "9600 8N1"},
+    {"t_ns": 14583334, "port": "tic", "kind": "serial", "dir": "host>dev", "data": "ea0360130400", "line": "9600 8N1"},
+]
+ADNS_START = [
+    {"t_ns": t, "port": "spi0.0", "kind": "spi", "tx": tx, "rx": rx, "speed_hz": 1_000_000, "byte_ns": 8000, "mode": 3}
+    for t, tx, rx in ((0, "00", "00"), (58000, "00", "17"), (66250, "3f", "17"), (124250, "00", "e8"))
+]
+
+
+def test_back_to_back_serial_writes_are_not_shifted_by_rounding(tmp_path):
+    """A 6-byte write lasts round(6 x 10 bits x 104166.67 ns) = 6250000 ns, as the emulated line
+    books it; drawing it as 6 x the rounded frame (1041667) ended it 2 ns after the next
+    recorded write, which was then counted as shifted (291 on one run's trace)."""
+    with open(tmp_path / "t.vcd", "w") as f:
+        assert export(_write(tmp_path / "t.jsonl", TIC_START), f).shifted == 0
+
+
+def test_events_out_of_file_order_are_drawn_at_their_own_times(tmp_path):
+    """A run's trace has the Tic's first 15 ms before the ADNS-3080's transfers at 0 ms: drawn
+    in file order they were clamped to 15 ms (all of the first 21 ms of SPI drawn up to 20.7 ms
+    late and squeezed together). Within the reorder window they are drawn where recorded."""
+    vcd = tmp_path / "o.vcd"
+    with open(vcd, "w") as f:
+        assert export(_write(tmp_path / "o.jsonl", TIC_START + ADNS_START), f).shifted == 0
+    anns = sigrok(
+        vcd, 10, "spi:clk=spi0_0_sck:mosi=spi0_0_mosi:miso=spi0_0_miso:cs=spi0_0_cs:cpol=1:cpha=1", shown="spi=mosi-transfer"
+    )
+    assert [a["name"] for a in anns] == ["00", "00", "3F", "00"]
+    for a, ev in zip(anns, ADNS_START, strict=True):
+        assert 0 <= round(a["ts"] * 1000) - LEAD_NS - ev["t_ns"] < 200  # CS falls at the recorded time (+ setup)
