@@ -212,9 +212,8 @@ def test_events_out_of_file_order_are_drawn_at_their_own_times(tmp_path):
     vcd = tmp_path / "o.vcd"
     with open(vcd, "w") as f:
         assert export(_write(tmp_path / "o.jsonl", TIC_START + ADNS_START), f).shifted == 0
-    anns = sigrok(
-        vcd, 10, "spi:clk=spi0_0_sck:mosi=spi0_0_mosi:miso=spi0_0_miso:cs=spi0_0_cs:cpol=1:cpha=1", shown="spi=mosi-transfer"
-    )
+    spi = "spi:clk=spi0_0_sck:mosi=spi0_0_mosi:miso=spi0_0_miso:cs=spi0_0_cs:cpol=1:cpha=1"
+    anns = sigrok(vcd, 10, spi, shown="spi=mosi-transfer")
     assert [a["name"] for a in anns] == ["00", "00", "3F", "00"]
     for a, ev in zip(anns, ADNS_START, strict=True):
         assert 0 <= round(a["ts"] * 1000) - LEAD_NS - ev["t_ns"] < 200  # CS falls at the recorded time (+ setup)
