@@ -66,8 +66,13 @@ def against_emulator(path: str, bench: Bench, *, trace_path: str | None = None, 
     """Feed ``path``'s host side into ``bench``'s models; print the comparison; 0 same, 1 not."""
     try:
         recorded = read_trace(path)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such trace file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a trace file") from None
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        why = str(exc).removeprefix(f"{path}: ")  # read_trace names the file in some messages
+        raise ValueError(f"{path}: {why}") from None
     clock = VirtualClock()
     rig = bench.build_rig(clock)
     sink: Any = trace_path if trace_path is not None else io.StringIO()

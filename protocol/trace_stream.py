@@ -48,7 +48,9 @@ class TraceStream:
         try:
             yield from f
         except UnicodeDecodeError as exc:
-            raise TraceFormatError(f"{self.name}: not an ASCII JSON Lines trace ({exc.reason})") from None
+            # no file name here: the tools put it in front (it was written twice)
+            bad = exc.object[exc.start : exc.start + 1].hex()
+            raise TraceFormatError(f"not an ASCII JSON Lines trace (byte 0x{bad} is not ASCII)") from None
 
     def __iter__(self) -> Iterator[dict[str, Any]]:
         for lineno, obj in self._lines:

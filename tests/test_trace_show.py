@@ -165,3 +165,26 @@ def test_cli_show_unreadable_is_exit_2(tmp_path, capsys):
     bad.write_text('{"format":"other"}\n')
     assert cli.main(["trace", "show", str(bad)]) == 2
     assert "not a sonarhil-trace header" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["show", "{}"],
+        ["diff", str(TRACES / "srf02-serial.jsonl"), "{}"],
+        ["vcd", "{}", "{}.vcd"],
+        ["replay", "{}", "--", "true"],
+        ["replay", "{}", "--against-emulator"],
+    ],
+    ids=["show", "diff", "vcd", "replay", "against-emulator"],
+)
+def test_a_non_ascii_trace_is_one_line_naming_the_file_once(tmp_path, capsys, argv):
+    """The path was written twice ("x.jsonl: x.jsonl: not an ASCII ...") and, from
+    --against-emulator, Python's codec message besides."""
+    head, *rest = (TRACES / "srf02-serial.jsonl").read_bytes().splitlines(keepends=True)
+    bad = tmp_path / "x.jsonl"
+    bad.write_bytes(b"".join([head, *rest[:4], '{"t_ns":9,"port":"sé","kind":"x"}\n'.encode()]))
+    assert cli.main(["trace", *[a.replace("{}", str(bad)) for a in argv]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"error: {bad}: not an ASCII JSON Lines trace (" in err  # (the whole-file reader words the byte its way)
+    assert err.count(str(bad)) == 1 and len(err.splitlines()) == 1
