@@ -318,12 +318,24 @@ def _line(ev: dict[str, Any]) -> str:
         text = f"line {ev['baud']} {ev['bits']}{ev['parity']}{ev['stop']:g}"
     else:
         text = "line state"
-    return text + (f" ({ev['why']})" if ev.get("why") else "")
+    why = str(ev.get("why") or "")
+    if isinstance(ev.get("duration_ns"), int):  # a break: how long the line was held low
+        why += f" {ev['duration_ns'] / 1e6:.3f} ms"
+    return text + (f" ({why.strip()})" if why.strip() else "")
+
+
+def _rounded(value: Any) -> Any:
+    """Floats to 6 decimals (a world's 92.00000000000001 cm reads 92.0), lists element-wise."""
+    if isinstance(value, float):
+        return round(value, 6)
+    if isinstance(value, list):
+        return [_rounded(v) for v in value]
+    return value
 
 
 def _truth(ev: dict[str, Any]) -> str:
     keys = ("true_cm", "reading", "unit", "echo_kind", "bearing_deg", "stop", "pose")
-    return "truth: " + ", ".join(f"{k} {ev[k]}" for k in keys if k in ev)
+    return "truth: " + ", ".join(f"{k} {_rounded(ev[k])}" for k in keys if k in ev)
 
 
 def _annotation(ev: dict[str, Any]) -> str:

@@ -188,3 +188,14 @@ def test_a_non_ascii_trace_is_one_line_naming_the_file_once(tmp_path, capsys, ar
     err = capsys.readouterr().err.strip()
     assert f"error: {bad}: not an ASCII JSON Lines trace (" in err  # (the whole-file reader words the byte its way)
     assert err.count(str(bad)) == 1 and len(err.splitlines()) == 1
+
+
+def test_a_break_shows_its_length_and_truth_floats_are_rounded():
+    """`line state (break)` did not say how long; a world's distances read 92.00000000000001."""
+    d = Describer()
+    brk = {"t_ns": 0, "port": "srf02", "kind": "line", "why": "break", "duration_ns": 5_000_000}
+    assert d.describe(brk) == "line state (break 5.000 ms)"
+    brk.update(baud=9600, bits=8, parity="N", stop=2)
+    assert d.describe(brk) == "line 9600 8N2 (break 5.000 ms)"
+    truth = {"t_ns": 0, "port": "srf02", "kind": "truth", "true_cm": 92.00000000000001, "pose": [60.0, 0.1 + 0.2, 90]}
+    assert d.describe(truth) == "truth: true_cm 92.0, pose [60.0, 0.3, 90]"
