@@ -155,12 +155,16 @@ def _add_diff(verbs: argparse._SubParsersAction) -> None:
     p.set_defaults(verb=diff)
 
 
-def _read_all(path: str, **kw: object) -> dict[str, list[Item]]:
+def _read_all(path: str, torn: list[str], **kw: object) -> dict[str, list[Item]]:
+    """``path``'s items; ``torn`` gets ``path`` if its last line was cut short (a killed run)."""
     with open_trace(path) as stream:
         try:
-            return items_by_port(stream, **kw)  # type: ignore[arg-type]
+            items = items_by_port(stream, **kw)  # type: ignore[arg-type]
         except TraceFormatError as exc:
             raise ValueError(f"{path}: {exc}") from None
+        if stream.torn_tail:
+            torn.append(path)
+        return items
 
 
 def diff(args: argparse.Namespace) -> int:
@@ -170,13 +174,16 @@ def diff(args: argparse.Namespace) -> int:
     fields = [x for x in args.ignore if not x.startswith("kind=")]
     seen: set[str] = set()
     kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port, "bus_only": args.bus_only, "seen": seen}
-    a, b = _read_all(args.a, **kw), _read_all(args.b, **kw)
+    torn: list[str] = []
+    a, b = _read_all(args.a, torn, **kw), _read_all(args.b, torn, **kw)
     unknown = sorted(set(args.port or ()) - seen)
     if unknown:  # a misspelt port would compare nothing and pass as "equal"
         raise ValueError(f"--port {', '.join(unknown)}: in neither trace (ports: {', '.join(sorted(seen)) or 'none'})")
     tolerance_ns = args.tolerance_us * 1000
     result = diff_items(a, b, tolerance_ns)
     print("\n".join(report(result, args.a, args.b, tolerance_ns)))
+    for path in torn:  # as show says it: what follows the cut is not compared
+        print(f"note: {path}: the last line was cut short (compared up to it)")
     return 0 if result.equal else 1
 
 

@@ -117,3 +117,15 @@ def test_time_differences_are_written_in_plain_microseconds(capsys, tmp_path):
     assert code == 1 and "e+" not in out
     assert "time differs by +200000000.001 us (tolerance 0 us)" in out
     assert out.splitlines()[-2].endswith("  200000000.001")
+
+
+def test_a_torn_trace_is_compared_up_to_the_cut_and_says_so(capsys, tmp_path):
+    """A killed run's trace ends in a torn line; show says so, diff said nothing and the
+    missing tail read as missing transactions only."""
+    a = TRACES / "srf02-serial.jsonl"
+    torn = tmp_path / "torn.jsonl"
+    torn.write_bytes(a.read_bytes()[:1500])
+    code, out = run_diff(capsys, a, torn)
+    assert code == 1 and out.splitlines()[-1] == f"note: {torn}: the last line was cut short (compared up to it)"
+    code, out = run_diff(capsys, torn, torn)
+    assert code == 0 and out.count("the last line was cut short") == 2
