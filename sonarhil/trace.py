@@ -91,6 +91,8 @@ def _add_show(verbs: argparse._SubParsersAction) -> None:
 
 
 def show(args: argparse.Namespace) -> int:
+    if args.t_from is not None and args.t_to is not None and args.t_from > args.t_to:
+        raise ValueError(f"--from {args.t_from / 1e6:g} ms is after --to {args.t_to / 1e6:g} ms: nothing to show")
     describer = Describer()
     shown = total = 0
     with open_trace(args.trace) as stream:

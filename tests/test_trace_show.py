@@ -199,3 +199,12 @@ def test_a_break_shows_its_length_and_truth_floats_are_rounded():
     assert d.describe(brk) == "line 9600 8N2 (break 5.000 ms)"
     truth = {"t_ns": 0, "port": "srf02", "kind": "truth", "true_cm": 92.00000000000001, "pose": [60.0, 0.1 + 0.2, 90]}
     assert d.describe(truth) == "truth: true_cm 92.0, pose [60.0, 0.3, 90]"
+
+
+def test_from_after_to_is_bad_input_not_an_empty_listing(capsys):
+    """--from 10ms --to 5ms (swapped bounds) printed '0 of 26 events shown', exit 0."""
+    path = str(TRACES / "srf02-serial.jsonl")
+    assert cli.main(["trace", "show", path, "--from", "10ms", "--to", "5ms"]) == 2
+    assert capsys.readouterr().err.strip().endswith("--from 10 ms is after --to 5 ms: nothing to show")
+    assert cli.main(["trace", "show", path, "--from", "5.416668ms", "--to", "5.416668ms"]) == 0  # one instant: fine
+    assert "# 1 of 26 events shown" in capsys.readouterr().out
