@@ -176,8 +176,14 @@ def _i2c_device(addr: int) -> str:
     return "Tic"
 
 
-def describe_i2c(ev: dict[str, Any]) -> str:
-    """One combined I2C transaction: the write's meaning, and the read's decoded bytes."""
+def describe_i2c(ev: dict[str, Any], pointers: dict[tuple[str, int], int] | None = None) -> str:
+    """One combined I2C transaction: the write's meaning, and the read's decoded bytes.
+
+    ``pointers`` (port, address) -> register pointer, kept across transactions for the
+    EEPROM-like parts (CMPS03-I2C-1, SRF02-I2C-1): a write sets it, a read continues from it
+    and moves it on, so a read in its own transaction (the pointer written in an earlier
+    one) is decoded from the right register; with no pointer written yet it is not guessed."""
+    pointers = {} if pointers is None else pointers
     addr = ev["addr"]
     device = _i2c_device(addr)
     head = f"{device} 0x{addr:02x}"
@@ -199,8 +205,14 @@ def describe_i2c(ev: dict[str, Any]) -> str:
             else:
                 text += f" -> {rdata.hex()}"
         return f"{head}: {text}"
+    key = (ev["port"], addr)
+    if wdata:
+        pointers[key] = (wdata[0] + len(wdata) - 1) & 0xFF  # the register number, then each byte written
     if rdata is not None:
-        reg = wdata[0] if wdata else 0
+        reg = pointers.get(key)
+        if reg is None:
+            return f"{head}: read at the register pointer (none written in this trace): {rdata.hex()}"
+        pointers[key] = (reg + len(rdata)) & 0xFF
         read = _cmps03_read if device == "CMPS03" else _srf02_i2c_read
         return f"{head}: {read(reg, rdata)}"
     if device == "SRF02" and len(wdata) == 2 and wdata[0] == srf02.REG_COMMAND:
@@ -349,9 +361,10 @@ class Describer:
     def __init__(self) -> None:
         self._serial: dict[str, _SerialState] = {}
         self._spi: dict[str, _SpiState] = {}
+        self._pointers: dict[tuple[str, int], int] = {}  # the SRF02's and CMPS03's register pointers
         self._kinds: dict[str, Callable[[dict[str, Any]], str]] = {
             "serial": self._serial_event,
-            "i2c": describe_i2c,
+            "i2c": lambda ev: describe_i2c(ev, self._pointers),
             "spi": self._spi_event,
             "line": _line,
             "truth": _truth,

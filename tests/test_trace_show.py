@@ -208,3 +208,26 @@ def test_from_after_to_is_bad_input_not_an_empty_listing(capsys):
     assert capsys.readouterr().err.strip().endswith("--from 10 ms is after --to 5 ms: nothing to show")
     assert cli.main(["trace", "show", path, "--from", "5.416668ms", "--to", "5.416668ms"]) == 0  # one instant: fine
     assert "# 1 of 26 events shown" in capsys.readouterr().out
+
+
+def test_a_read_in_its_own_transaction_continues_from_the_register_pointer():
+    """CMPS03-I2C-1 / SRF02-I2C-1: 24xx-style, a write sets the register pointer and a read
+    continues from it. A driver that writes the register in one transaction and reads in the
+    next was decoded as reading from register 0 ("revision 31, bearing byte 1" for the bytes
+    of registers 1..3); with no pointer written in the trace, nothing is guessed."""
+    d = Describer()
+
+    def i2c(addr: int, *msgs: tuple[str, str]) -> dict:
+        ms = [{"addr": addr, "op": op, "data": data} for op, data in msgs]
+        return {"t_ns": 0, "port": "i2c", "kind": "i2c", "addr": addr, "msgs": ms, "ack": True}
+
+    unknown = "CMPS03 0x60: read at the register pointer (none written in this trace): 0e"
+    assert d.describe(i2c(0x60, ("r", "0e"))) == unknown
+    assert d.describe(i2c(0x60, ("w", "01"))) == "CMPS03 0x60: write 01"
+    assert d.describe(i2c(0x60, ("r", "1f01ae"))) == (
+        "CMPS03 0x60: read reg 1..3: bearing byte 31 (43.6 deg), bearing word 2..3 -> 430 (43.0 deg)"
+    )
+    assert d.describe(i2c(0x60, ("r", "0000"))).startswith("CMPS03 0x60: read reg 4..5:")  # moved on by 3
+    assert d.describe(i2c(0x70, ("w", "02"), ("r", "0057"))) == "SRF02 0x70: read reg 2: range -> 87"
+    assert d.describe(i2c(0x70, ("r", "0016"))) == "SRF02 0x70: read reg 4: minimum -> 22"  # per address
+    assert d.describe(i2c(0x60, ("r", "00"))).startswith("CMPS03 0x60: read reg 6")
