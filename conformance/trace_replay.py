@@ -86,7 +86,10 @@ def against_emulator(path: str, bench: Bench, *, trace_path: str | None = None, 
     spi: dict[str, VirtualSpiDev] = {}
     last = 0
     try:
-        for ev in recorded.events:
+        # in time order: a recorder writes each port in order but not across ports (a run's trace
+        # has the Tic's first 21 ms before the ADNS-3080's transfers at 0 ms); fed in file order, the
+        # later port's requests all came at the clock the earlier one had reached
+        for ev in sorted(recorded.events, key=lambda e: e["t_ns"]):
             last = max(last, ev["t_ns"])
             clock.advance_to(max(ev["t_ns"], clock.now_ns()))
             _feed(rig, clock, trace, ev, spi)

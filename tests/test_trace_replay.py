@@ -139,3 +139,18 @@ def test_a_tty_placeholder_for_a_port_the_recording_lacks_is_exit_2(capsys):
     assert "{srf02_tty}: the recording has no serial traffic on port srf02 to serve" in err
     assert err.endswith("(its serial ports: none)")
     assert len(err.splitlines()) == 1
+
+
+def test_against_emulator_feeds_the_requests_in_time_order_not_file_order(recorded, tmp_path, capsys):
+    """A recorder writes each port in time order, not across ports (a run's trace has the Tic's
+    first 21 ms before the ADNS-3080's transfers at 0 ms). Fed in file order, the SRF02's
+    requests written after the other ports' all came at the clock those had reached: its
+    get-range the same instant as its ranging command, unanswered, and the replay failed."""
+    path, _ = recorded
+    head, *rest = path.read_text().splitlines()
+    events = [json.loads(x) for x in rest]
+    moved = [e for e in events if e["port"] != "srf02"] + [e for e in events if e["port"] == "srf02"]
+    reordered = tmp_path / "reordered.jsonl"
+    reordered.write_text("\n".join([head, *map(dumps, moved)]) + "\n")
+    assert cli.main(["trace", "replay", str(reordered), "--against-emulator"]) == 0
+    assert capsys.readouterr().out.startswith("equal:")
