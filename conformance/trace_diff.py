@@ -143,20 +143,59 @@ def diff_items(a: dict[str, list[Item]], b: dict[str, list[Item]], tolerance_ns:
     return result
 
 
+WHOLE = 1000  # a middle of up to this many items a side is aligned by difflib at once
+WINDOW = 128  # a longer one in windows of this many items a side (difflib is worse than quadratic)
+
+
 def _opcodes(a: list[str], b: list[str]) -> list[tuple[str, int, int, int, int]]:
     """difflib's opcodes, with the common head and tail taken off first: two recordings of
-    one session mostly agree, and difflib is quadratic in what it is given."""
+    one session mostly agree, and difflib is quadratic (or worse) in what it is given. A long
+    middle (two runs that differ all through: every other mouse report changed) is aligned
+    window by window (`_windowed`); a whole SequenceMatcher over 70,000 items did not finish."""
     n = min(len(a), len(b))
     head = next((i for i in range(n) if a[i] != b[i]), n)
     tail = 0
     while tail < n - head and a[len(a) - 1 - tail] == b[len(b) - 1 - tail]:
         tail += 1
     out: list[tuple[str, int, int, int, int]] = [("equal", 0, head, 0, head)] if head else []
-    mid = difflib.SequenceMatcher(None, a[head : len(a) - tail], b[head : len(b) - tail], autojunk=False)
-    for op, i1, i2, j1, j2 in mid.get_opcodes():
+    ma, mb = a[head : len(a) - tail], b[head : len(b) - tail]
+    ops: list[tuple[str, int, int, int, int]]
+    if len(ma) <= WHOLE and len(mb) <= WHOLE:
+        ops = list(difflib.SequenceMatcher(None, ma, mb, autojunk=False).get_opcodes())
+    else:
+        ops = _windowed(ma, mb)
+    for op, i1, i2, j1, j2 in ops:
         out.append((op, i1 + head, i2 + head, j1 + head, j2 + head))
     if tail:
         out.append(("equal", len(a) - tail, len(a), len(b) - tail, len(b)))
+    return out
+
+
+def _windowed(a: list[str], b: list[str]) -> list[tuple[str, int, int, int, int]]:
+    """Opcodes a window at a time: a common run is taken as it comes; otherwise difflib aligns
+    the next `WINDOW` items of each side and the ops that start in the window's first half are
+    kept (what lies near the window's end is aligned again with what follows). Cost: linear in
+    the length. A missing or extra run longer than half a window is paired as changed items."""
+    out: list[tuple[str, int, int, int, int]] = []
+    i = j = 0
+    half = WINDOW // 2
+    while i < len(a) or j < len(b):
+        k = 0
+        while i + k < len(a) and j + k < len(b) and a[i + k] == b[j + k]:
+            k += 1
+        if k:
+            out.append(("equal", i, i + k, j, j + k))
+            i, j = i + k, j + k
+            continue
+        wa, wb = a[i : i + WINDOW], b[j : j + WINDOW]
+        ops: list[tuple[str, int, int, int, int]] = list(
+            difflib.SequenceMatcher(None, wa, wb, autojunk=False).get_opcodes()
+        )
+        if i + len(wa) < len(a) or j + len(wb) < len(b):  # not the last window: keep its first half
+            ops = [op for op in ops if op[1] < half and op[3] < half] or ops[:1]
+        for op, i1, i2, j1, j2 in ops:
+            out.append((op, i + i1, i + i2, j + j1, j + j2))
+        i, j = i + ops[-1][2], j + ops[-1][4]
     return out
 
 

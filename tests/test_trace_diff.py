@@ -7,8 +7,11 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conformance.trace_diff import diff_items, items_by_port
+from examples_budget import examples
 from protocol.trace import dumps
 from sonarhil import cli
 
@@ -129,3 +132,67 @@ def test_a_torn_trace_is_compared_up_to_the_cut_and_says_so(capsys, tmp_path):
     assert code == 1 and out.splitlines()[-1] == f"note: {torn}: the last line was cut short (compared up to it)"
     code, out = run_diff(capsys, torn, torn)
     assert code == 0 and out.count("the last line was cut short") == 2
+
+
+def _spi_port(n: int, changed_every: int = 0) -> dict:
+    evs = [
+        {"t_ns": 4_000_000 * k, "port": "spi0.0", "kind": "spi", "tx": "50", "rx": f"{(k * 7) % 256:02x}"}
+        for k in range(n)
+    ]
+    if changed_every:
+        for k in range(0, n, changed_every):
+            evs[k]["rx"] = f"{(k * 7 + 1) % 256:02x}"
+    return items_by_port(evs)
+
+
+def test_two_runs_that_differ_all_through_are_aligned_in_windows(monkeypatch):
+    """Every other mouse report changed over a whole run: difflib was handed the whole middle
+    (71,447 items; worse than quadratic, `trace diff` did not finish in 5 minutes). Now no
+    SequenceMatcher sees more than trace_diff.WHOLE items a side, and the counts are exact."""
+    import difflib
+
+    import conformance.trace_diff as td
+
+    sizes: list[int] = []
+    real = difflib.SequenceMatcher
+
+    def recording(isjunk, a, b, autojunk=True):
+        sizes.append(max(len(a), len(b)))
+        return real(isjunk, a, b, autojunk=autojunk)
+
+    monkeypatch.setattr(td.difflib, "SequenceMatcher", recording)
+    a, b = _spi_port(6000), _spi_port(6000, changed_every=2)
+    result = diff_items(a, b, 0)
+    s = result.ports["spi0.0"]
+    assert (s.equal, s.changed, s.missing, s.extra) == (3000, 3000, 0, 0)
+    assert sizes and max(sizes) <= td.WHOLE
+
+
+@settings(max_examples=examples(60), deadline=None)
+@given(st.lists(st.sampled_from("abc"), max_size=60), st.lists(st.sampled_from("abc"), max_size=60))
+def test_windowed_opcodes_are_an_edit_script_from_a_to_b(a, b):
+    """Windows of 8 items: the ops are contiguous, cover both sides and their 'equal' runs are equal."""
+    import conformance.trace_diff as td
+
+    old = td.WINDOW
+    td.WINDOW = 8
+    try:
+        ops = td._windowed(a, b)
+    finally:
+        td.WINDOW = old
+    i = j = 0
+    for op, i1, i2, j1, j2 in ops:
+        assert (i1, j1) == (i, j) and (i2 > i1 or j2 > j1)
+        if op == "equal":
+            assert a[i1:i2] == b[j1:j2]
+        i, j = i2, j2
+    assert (i, j) == (len(a), len(b))
+
+
+def test_a_missing_transaction_in_a_long_changed_middle_is_one_missing_item():
+    """Beyond WHOLE items the windows still align a missing transaction (not a cascade)."""
+    a = _spi_port(3000, changed_every=3)
+    b_items = _spi_port(3000)["spi0.0"]
+    del b_items[1500]
+    s = diff_items(a, {"spi0.0": b_items}, 10**12).ports["spi0.0"]
+    assert s.missing == 1 and s.extra == 0 and s.changed == 1000 - (1500 % 3 == 0)
