@@ -303,6 +303,19 @@ def _add_import(verbs: argparse._SubParsersAction) -> None:
 
 
 def import_(args: argparse.Namespace) -> int:
+    """`_import`, with the capture's name on what went wrong with it."""
+    from conformance.trace_import import ImportError_
+
+    try:
+        return _import(args)
+    except ImportError_ as exc:
+        why = str(exc)
+        if "unknown input module 'srzip'" in why:  # sigrok-cli's words when a .sr will not open
+            why = "not a sigrok session sigrok-cli can open (a damaged or cut .sr file)"
+        raise ValueError(f"{args.capture}: {why}") from None
+
+
+def _import(args: argparse.Namespace) -> int:
     from conformance import trace_import as ti
 
     fmt = args.format or {".vcd": "vcd", ".sr": "sr"}.get(Path(args.capture).suffix.lower(), "sigrok-annotations")

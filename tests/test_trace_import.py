@@ -153,6 +153,20 @@ def test_bad_captures_are_one_line_errors(tmp_path, capsys):
     assert "no such capture file" in capsys.readouterr().err
 
 
+def test_a_cut_session_file_is_named_and_said_to_be_damaged(tmp_path, capsys):
+    """A .sr cut short gave 'sigrok-cli failed: Error: unknown input module 'srzip'.', with
+    no file name and words that pointed at the tool rather than the file."""
+    vcd = to_vcd(TRACES / "srf02-serial.jsonl", tmp_path)
+    sr = tmp_path / "capture.sr"
+    subprocess.run([SIGROK, "-I", "vcd:downsample=100", "-i", str(vcd), "-o", str(sr), "-O", "srzip"], check=True)
+    cut = tmp_path / "cut.sr"
+    cut.write_bytes(sr.read_bytes()[: sr.stat().st_size // 2])
+    assert cli.main(["trace", "import", str(cut), "-o", str(tmp_path / "o.jsonl")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"{cut}: not a sigrok session sigrok-cli can open (a damaged or cut .sr file)"), err
+    assert len(err.splitlines()) == 1 and not (tmp_path / "o.jsonl").exists()
+
+
 def test_a_host_at_the_wrong_line_settings_is_found_in_the_capture(tmp_path, capsys):
     """A host sending 9600 8E1 to the SRF02 (SRF02-SER-1: 9600 8N2): sigrok's uart decoder at
     the part's settings flags the frames (a 0x00's even-parity bit 0 lands on the first stop
