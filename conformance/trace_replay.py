@@ -66,8 +66,13 @@ def against_emulator(path: str, bench: Bench, *, trace_path: str | None = None, 
     """Feed ``path``'s host side into ``bench``'s models; print the comparison; 0 same, 1 not."""
     try:
         recorded = read_trace(path)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such trace file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a trace file") from None
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        why = str(exc).removeprefix(f"{path}: ")  # read_trace names the file in some messages
+        raise ValueError(f"{path}: {why}") from None
     clock = VirtualClock()
     rig = bench.build_rig(clock)
     sink: Any = trace_path if trace_path is not None else io.StringIO()
@@ -81,7 +86,10 @@ def against_emulator(path: str, bench: Bench, *, trace_path: str | None = None, 
     spi: dict[str, VirtualSpiDev] = {}
     last = 0
     try:
-        for ev in recorded.events:
+        # in time order: a recorder writes each port in order but not across ports (a run's trace
+        # has the Tic's first 21 ms before the ADNS-3080's transfers at 0 ms); fed in file order, the
+        # later port's requests all came at the clock the earlier one had reached
+        for ev in sorted(recorded.events, key=lambda e: e["t_ns"]):
             last = max(last, ev["t_ns"])
             clock.advance_to(max(ev["t_ns"], clock.now_ns()))
             _feed(rig, clock, trace, ev, spi)
