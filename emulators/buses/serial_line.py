@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from emulators import fastpath
 from emulators.trace import Trace
 from protocol.uart import LineConfig, RxItem, UartReceiver, encode, encode_break
 
@@ -97,10 +98,12 @@ RAW_INPUT = HostInput()  # cfmakeraw / pyserial: no IGNBRK, BRKINT, IGNPAR, PARM
 class _Frame:
     start: int
     end: int
-    transitions: list[tuple[int, int]]
+    transitions: list[tuple[int, int]] | None  # None: a fast frame (its level timeline not built)
     driver: str
     value: int
     stop_sample: int  # middle of its first stop bit: when a receiver with matching settings decides
+    received: int = 0  # what a receiver with the sender's settings reads (value & mask)
+    delivered: bool = False  # a fast frame already handed to the host
 
 
 class TxLine:
@@ -115,16 +118,65 @@ class TxLine:
         self.frames: list[_Frame] = []
         self._committed = -(1 << 62)
         self._level = 1
+        self.fast_frames = 0  # frames without a bit timeline (see `add`)
+        self.exact_frames = 0
 
-    def add(self, driver: str, value: int, config: LineConfig, start_ns: int) -> list[_Frame]:
-        """Schedule one frame; returns the other drivers' frames it overlaps (a collision)."""
+    def add(self, driver: str, value: int, config: LineConfig, start_ns: int, *, fast: bool = False) -> list[_Frame]:
+        """Schedule one frame; returns the other drivers' frames it overlaps (a collision).
+
+        ``fast``: the frame's bit timeline is not built; `commit_fast` hands it over whole at
+        its stop sample (what a receiver with the sender's settings decides then). A frame
+        that collides turns every fast frame into a bit-level one (`to_exact`)."""
         if start_ns < self._committed:
             raise ValueError(f"frame at {start_ns} starts before committed time {self._committed}")
-        tr = encode([value], config, start_ns)
-        frame = _Frame(start_ns, start_ns + config.byte_ns, tr, driver, value, start_ns + config.stop_sample_ns)
-        clash = [f for f in self.frames if f.driver != driver and f.start < frame.end and frame.start < f.end]
+        end = start_ns + config.byte_ns
+        tr = None if fast else encode([value], config, start_ns)
+        frame = _Frame(start_ns, end, tr, driver, value, start_ns + config.stop_sample_ns, value & config.mask)
+        clash = [f for f in self.frames if f.driver != driver and f.start < end and start_ns < f.end]
         self.frames.append(frame)
+        if fast:
+            self.fast_frames += 1
+        else:
+            self.exact_frames += 1
         return clash
+
+    def to_exact(self, config: LineConfig) -> int:
+        """Build the bit timelines of the fast frames not yet handed over (their sender's
+        ``config``), so `commit` can combine them; those handed over are past their stop
+        sample and idle high until their end. Returns the committed time before the call:
+        committing up to it again gives the levels a bit-level line would have committed."""
+        upto = self._committed
+        lowest = None
+        for f in self.frames:
+            if f.transitions is None:
+                if f.delivered:
+                    f.transitions = []
+                else:
+                    f.transitions = encode([f.value], config, f.start)
+                    lowest = f.start if lowest is None else min(lowest, f.start)
+                self.exact_frames += 1
+        self.fast_frames = 0
+        if lowest is not None and lowest < self._committed:
+            # nothing of these frames was committed as levels: the line is high until them
+            self._committed = lowest
+            self._level = 1
+        return upto
+
+    def commit_fast(self, horizon_ns: int) -> list[RxItem]:
+        """Fast frames whose stop sample is before ``horizon_ns``, as the characters a
+        receiver with the sender's settings reads (the line must hold only fast frames)."""
+        out = [RxItem(f.received, f.stop_sample) for f in self.frames if not f.delivered and f.stop_sample < horizon_ns]
+        if out:
+            for f in self.frames:
+                if f.stop_sample < horizon_ns:
+                    f.delivered = True
+            if len(out) > 1:
+                out.sort(key=lambda item: item.t_ns)
+        self._committed = max(self._committed, horizon_ns)
+        if any(f.end <= horizon_ns for f in self.frames):
+            self.frames = [f for f in self.frames if f.end > horizon_ns]
+            self.fast_frames = len(self.frames)
+        return out
 
     def next_commit_ns(self) -> int | None:
         """When the next frame reaches its stop sample (or its end): worth committing then."""
@@ -157,6 +209,7 @@ class TxLine:
                 self._level = lv
         self._committed = max(self._committed, horizon_ns)
         self.frames = [f for f in self.frames if f.end > horizon_ns]
+        self.exact_frames = len(self.frames)
         return out
 
 
@@ -191,6 +244,17 @@ class SerialLine:
         self.tx = TxLine()
         self._announced = False
         self.host_source: str | None = None  # where the host's settings came from (pty bridge: termios|shim)
+        # the fast path (emulators/fastpath.py): device bytes reach the host whole at their
+        # stop sample while host and device settings match and the host reads them as sent
+        self.fast = not fastpath.exact()
+        self._host_rx_busy = False  # the bit-level host receiver may still decide something
+        self._fast_host = self._fast_settings()
+
+    def _fast_settings(self) -> bool:
+        """Host and device settings match and the host's input processing passes any
+        correctly received byte through unchanged (no PARMRK doubling of 0xFF, no ISTRIP)."""
+        hi = self.host_input
+        return self.fast and self.host == self.device and not (hi.parmrk or hi.istrip)
 
     # --- trace helper --------------------------------------------------------------------
     def _emit(self, t_ns: int, kind: str, **fields: Any) -> None:
@@ -217,6 +281,9 @@ class SerialLine:
         self.host = config
         self.host_input = new_input
         self.host_source = new_source
+        self._fast_host = self._fast_settings()
+        if not self._fast_host:
+            self._leave_fast()  # under the settings the bytes so far were received with
         self._host_rx.reconfigure(config)
         self.announce(t_ns, "changed" if self._announced else "open")
         return True
@@ -260,8 +327,12 @@ class SerialLine:
         """
         starts: list[int] = []
         t = max(t_ns, self.tx.busy_until(driver))
+        fast = self._fast_host and not self.tx.exact_frames and not self._host_rx_busy
         for value in data:
-            clash = self.tx.add(driver, value, self.device, t)
+            clash = self.tx.add(driver, value, self.device, t, fast=fast)
+            if clash and fast:
+                self._leave_fast()
+                fast = False
             if clash:
                 self._emit(
                     t,
@@ -276,6 +347,16 @@ class SerialLine:
         if data:
             self._emit(starts[0], "serial", dir="dev>host", data=bytes(data), src=driver)
         return starts
+
+    def _leave_fast(self) -> None:
+        """Hand the fast frames still on the wire to the bit-level model, in the state it
+        would be in: their levels so far committed to the host's receiver."""
+        if not self.tx.fast_frames:
+            return
+        upto = self.tx.to_exact(self.device)
+        self._host_rx.feed(self.tx.commit(upto))
+        self._host_rx.decode(upto)  # decides nothing (those frames were handed over) but its horizon
+        self._host_rx_busy = True
 
     # --- outputs -------------------------------------------------------------------------
     def next_deadline(self) -> int | None:
@@ -299,9 +380,15 @@ class SerialLine:
                 item.t_ns, "violation", dir="host>dev", rx=f"{item.value:02x}", errors=self._errors(item), why=why
             )
             to_device.append(item)
-        self._host_rx.feed(self.tx.commit(t_ns))
+        tx = self.tx
+        if self._fast_host and not tx.exact_frames and not self._host_rx_busy:
+            return to_device, [(item.t_ns, bytes((item.value,))) for item in tx.commit_fast(t_ns)]
+        self._leave_fast()
+        self._host_rx.feed(tx.commit(t_ns))
+        decided = self._host_rx.decode(t_ns)
+        self._host_rx_busy = self._host_rx.pending()
         to_host: list[tuple[int, bytes]] = []
-        for item in self._host_rx.decode(t_ns):
+        for item in decided:
             data, why = self.host_input.deliver(item)
             mismatch = self.host != self.device
             if why is not None or mismatch or not item.ok:
