@@ -10,10 +10,12 @@ the SQUAL of the floor patch at a point (a later patch covers an earlier one).
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Iterator
 from typing import Any, Protocol
 
+from emulators import fastpath
 from emulators.world import geometry as geo
 from emulators.world.scenario import MouseMount, Scenario
 
@@ -24,6 +26,14 @@ class Floor:
     def __init__(self, scenario: Scenario) -> None:
         self._patches = [(geo.bbox(f.points), f.points, f.squal) for f in scenario.floor]
         self.default_squal = scenario.default_squal
+
+    def candidates(self, x0: float, y0: float, x1: float, y1: float) -> Floor:
+        """The same floor holding only the patches whose box meets the box ``x0..x1, y0..y1``:
+        it answers `surface_quality_at` like this one for every point inside that box."""
+        sub = Floor.__new__(Floor)
+        sub._patches = [p for p in self._patches if p[0][0] <= x1 and x0 <= p[0][2] and p[0][1] <= y1 and y0 <= p[0][3]]
+        sub.default_squal = self.default_squal
+        return sub
 
     def surface_quality_at(self, x_cm: float, y_cm: float) -> int:
         """SQUAL of the floor at a point: the last floor patch containing it, else the default."""
@@ -67,10 +77,64 @@ class WorldMotion:
 
     def __init__(self, drive: _Drive, floor: Floor, mount: MouseMount) -> None:
         self.drive, self.floor, self.mount = drive, floor, mount
+        # the fast path (emulators/fastpath.py): per-phase constants and the floor patches
+        # each phase's sensor path can meet, computed once; the same floating-point
+        # operations per frame as `sensor_motion_cm` and `surface_quality`, so equal results
+        self._timeline = getattr(drive, "_timeline", None) if not fastpath.exact() else None
+        self._motion_consts: dict[int, tuple[Any, ...]] = {}
+        self._squal_segments: dict[tuple[int, bool], tuple[Floor | None, int]] = {}
 
     def ground_motion_m(self, t0_ns: int, t1_ns: int) -> tuple[float, float]:
-        dx, dy = sensor_motion_cm(self.drive, t0_ns, t1_ns, self.mount)
+        if self._timeline is None:
+            dx, dy = sensor_motion_cm(self.drive, t0_ns, t1_ns, self.mount)
+            return dx / 100.0, dy / 100.0
+        if t1_ns < t0_ns:
+            raise ValueError(f"ground motion: t1_ns ({t1_ns}) before t0_ns ({t0_ns})")
+        phases, _, ends = self._timeline = self.drive._timeline  # type: ignore[attr-defined]
+        dx = dy = 0.0
+        for i in range(bisect.bisect_right(ends, t0_ns), len(phases)):
+            p = phases[i]
+            a = p.t0
+            if a >= t1_ns:
+                break
+            d = p.t1 - a
+            f1 = (t1_ns - a) / d
+            f1 = 1.0 if f1 > 1.0 else (0.0 if f1 < 0.0 else f1)
+            f0 = (t0_ns - a) / d
+            f0 = 1.0 if f0 > 1.0 else (0.0 if f0 < 0.0 else f0)
+            df = f1 - f0
+            if df == 0.0:
+                continue
+            consts = self._motion_consts.get(id(p))
+            if consts is None:
+                consts = self._motion_consts[id(p)] = self._phase_consts(p)
+            drive, ux, uy, k, c, s = consts
+            if drive:
+                x, y = ux * df, uy * df
+            else:
+                dth = ux * df
+                x, y = uy * dth, self.mount.x_cm * dth
+            if k is None:
+                sx, sy = c * x - s * y, s * x + c * y
+            else:
+                sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[k]
+            dx += sx
+            dy += sy
         return dx / 100.0, dy / 100.0
+
+    def _phase_consts(self, p: Any) -> tuple[Any, ...]:
+        """What `sensor_motion_cm` recomputes for phase ``p`` every frame: its vector (a
+        drive) or turn angle in radians (a turn), and `geo.rotate_xy`'s rotation."""
+        if p.kind == "drive":
+            deg = -(p.h0 + self.mount.angle_deg)
+            head: tuple[Any, ...] = (True, p.x1 - p.x0, p.y1 - p.y0)
+        else:
+            deg = -self.mount.angle_deg
+            head = (False, math.radians(p.h1 - p.h0), -self.mount.y_cm)
+        quarter = deg / 90.0
+        if quarter == int(quarter):
+            return (*head, int(quarter) % 4, 0.0, 0.0)
+        return (*head, None, math.cos(math.radians(deg)), math.sin(math.radians(deg)))
 
     def still_between(self, t0_ns: int, t1_ns: int) -> bool:
         """No drive phase advances between t0 and t1, so every sub-span's ground motion is
@@ -79,5 +143,28 @@ class WorldMotion:
         return all(p.frac(t1_ns) - p.frac(t0_ns) == 0.0 for p in self.drive.legs(t0_ns, t1_ns))
 
     def surface_quality(self, t_ns: int) -> int:
+        if self._timeline is not None:
+            phases, t0s, _ = self._timeline = self.drive._timeline  # type: ignore[attr-defined]
+            i = bisect.bisect_right(t0s, t_ns) - 1
+            key = (id(phases[i]) if i >= 0 else -1, i < 0 or t_ns >= phases[i].t1)
+            seg = self._squal_segments.get(key)
+            if seg is None:
+                seg = self._squal_segments[key] = self._segment(t_ns, phases[i] if i >= 0 else None, key[1])
+            floor, squal = seg
+            if floor is None:  # no patch can be under the sensor in this segment (or it stands)
+                return squal
+        else:
+            floor = self.floor
         pose = self.drive.true_pose(t_ns)
-        return self.floor.surface_quality_at(*pose.to_world(self.mount.x_cm, self.mount.y_cm))
+        return floor.surface_quality_at(*pose.to_world(self.mount.x_cm, self.mount.y_cm))
+
+    def _segment(self, t_ns: int, p: Any, standing: bool) -> tuple[Floor | None, int]:
+        """A stretch of the timeline: standing (one pose: its SQUAL, computed once) or phase
+        ``p`` (the patches whose box meets a box around every point the sensor passes:
+        the sensor is within its mount radius of the centre, which moves on a segment)."""
+        mx, my = self.mount.x_cm, self.mount.y_cm
+        if standing:
+            return None, self.floor.surface_quality_at(*self.drive.true_pose(t_ns).to_world(mx, my))
+        r = math.hypot(mx, my) * (1 + 1e-9) + 1e-6
+        sub = self.floor.candidates(min(p.x0, p.x1) - r, min(p.y0, p.y1) - r, max(p.x0, p.x1) + r, max(p.y0, p.y1) + r)
+        return (sub, 0) if sub._patches else (None, self.floor.default_squal)
