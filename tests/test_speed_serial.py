@@ -38,32 +38,40 @@ def _line(fast: bool) -> tuple[SerialLine, Trace]:
 
 @settings(max_examples=examples(200))
 @given(st.lists(op, max_size=25), st.integers(0, 10))
-def test_fast_line_equals_bit_level_line(ops, seed_step):
-    lines = [_line(False), _line(True)]
+def test_fast_line_equals_bit_level_line(ops, step):
+    """Both lines get the same inputs and are polled at the same times (the bit-level
+    line's deadlines); the fast line's own deadline is never earlier, and equal whenever
+    the bit-level line's poll there decides something (it skips only wake-ups that decide
+    nothing: frame ends)."""
+    (exact, exact_trace), (fast, fast_trace) = _line(False), _line(True)
     t = 0
-    results: list[list] = [[], []]
+
+    def both(fn):
+        a, b = fn(exact), fn(fast)
+        assert a == b
+        return a
+
+    def poll_until(horizon):
+        while (d := exact.next_deadline()) is not None and d <= horizon:
+            f = fast.next_deadline()
+            out = both(lambda line: line.poll(d))
+            assert f == d if out != ([], []) else f is None or f >= d
+
     for o in ops:
         if o[0] == "poll":
+            poll_until(t + o[1])
             t += o[1]
-        for k, (line, _) in enumerate(lines):
-            if o[0] == "host":
-                results[k].append(line.host_write(t, o[1]))
-            elif o[0] == "dev":
-                results[k].append(line.device_write(t, o[1], driver=o[2]))
-            elif o[0] == "set":
-                results[k].append(line.set_host(t, CONFIGS[o[1]], INPUTS[o[2]]))
-            else:
-                results[k].append(line.poll(t))
-            results[k].append(line.next_deadline())
-        t += seed_step
-    for k, (line, _) in enumerate(lines):  # drain everything still on the wire
-        for _ in range(200):
-            d = line.next_deadline()
-            if d is None:
-                break
-            results[k].append(line.poll(d + 1))
-    assert results[0] == results[1]
-    assert lines[0][1].events == lines[1][1].events
+            both(lambda line: line.poll(t))
+        elif o[0] == "host":
+            both(lambda line: line.host_write(t, o[1]))
+        elif o[0] == "dev":
+            both(lambda line: line.device_write(t, o[1], driver=o[2]))
+        else:
+            both(lambda line: line.set_host(t, CONFIGS[o[1]], INPUTS[o[2]]))
+        t += step
+    poll_until(1 << 60)
+    assert fast.next_deadline() is None
+    assert exact_trace.events == fast_trace.events
 
 
 def test_matching_unshared_line_uses_the_fast_path_and_a_collision_falls_back():

@@ -183,6 +183,11 @@ class TxLine:
         times = [t for f in self.frames for t in (f.stop_sample + 1, f.end) if t > self._committed]
         return min(times) if times else None
 
+    def next_stop_sample_ns(self) -> int | None:
+        """The horizon that hands over the next fast frame (its stop sample + 1)."""
+        times = [f.stop_sample + 1 for f in self.frames if not f.delivered]
+        return min(times) if times else None
+
     def busy_until(self, driver: str) -> int:
         return max((f.end for f in self.frames if f.driver == driver), default=-(1 << 62))
 
@@ -248,6 +253,9 @@ class SerialLine:
         # stop sample while host and device settings match and the host reads them as sent
         self.fast = not fastpath.exact()
         self._host_rx_busy = False  # the bit-level host receiver may still decide something
+        # the device's receiver may still decide something (fed since it was last idle); an
+        # idle receiver is not asked: its answers would be nothing, at a cost per poll
+        self._dev_rx_busy = not self.fast
         self._fast_host = self._fast_settings()
 
     def _fast_settings(self) -> bool:
@@ -301,6 +309,7 @@ class SerialLine:
         start = max(t_ns, self._host_free)
         self._emit(start, "serial", dir="host>dev", data=bytes(data), line=self.host.describe())
         self._dev_rx.feed_frames(data, self.host, start)
+        self._dev_rx_busy = True
         self._host_free = start + round(len(data) * self.host.frame_bits * self.host.bit_ns)
         return self._host_free
 
@@ -315,6 +324,7 @@ class SerialLine:
         start = max(t_ns, self._host_free)
         self._emit(start, "line", why="break", duration_ns=int(duration_ns), **self.host.as_dict())
         self._dev_rx.feed(encode_break(start, duration_ns))
+        self._dev_rx_busy = True
         # the line must be seen high for a moment before the next start bit
         self._host_free = start + int(duration_ns) + round(self.host.bit_ns)
         return self._host_free
@@ -360,15 +370,27 @@ class SerialLine:
 
     # --- outputs -------------------------------------------------------------------------
     def next_deadline(self) -> int | None:
-        cands = [self._dev_rx.next_decision_ns(), self._host_rx.next_decision_ns()]
-        cands.append(self.tx.next_commit_ns())
+        """When to poll next. The fast path asks only what can decide something: a busy
+        receiver, the next fast frame's stop sample (a bit-level line also wakes at each
+        frame's end, which decides nothing when only fast frames are on it)."""
+        if not self.fast:
+            cands = [self._dev_rx.next_decision_ns(), self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
+        else:
+            cands = [self._dev_rx.next_decision_ns() if self._dev_rx_busy else None]
+            if self._host_rx_busy or self.tx.exact_frames:
+                cands += [self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
+            else:
+                cands.append(self.tx.next_stop_sample_ns())
         due = [c for c in cands if c is not None]
         return min(due) if due else None
 
     def poll(self, t_ns: int) -> tuple[list[RxItem], list[tuple[int, bytes]]]:
         """Everything decided before ``t_ns``: (device-received chars, host-readable bytes)."""
         to_device: list[RxItem] = []
-        for item in self._dev_rx.decode(t_ns):
+        received = self._dev_rx.decode(t_ns) if self._dev_rx_busy else []
+        if self.fast and self._dev_rx_busy:
+            self._dev_rx_busy = self._dev_rx.pending()
+        for item in received:
             if item.ok and self.host == self.device:
                 to_device.append(item)
                 continue
