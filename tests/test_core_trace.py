@@ -37,16 +37,21 @@ def test_round_trip(evs, seed):
     assert parsed.events == trace.events
 
 
-def test_each_event_is_on_disk_when_emitted(tmp_path):
+def test_each_event_is_on_disk_after_flush(tmp_path):
+    """Events are buffered and flushed on a timer (emulators/trace.py; tests/test_speed_trace.py
+    times it), or at once by `flush`, without closing."""
     path = tmp_path / "t.jsonl"
     trace = Trace(path, seed=1)
     trace.emit(5, "srf02", "serial", dir="host>dev", data=b"\x00\x51")
+    trace.flush()
     lines = path.read_text().splitlines()  # not closed yet
     assert len(lines) == 2 and json.loads(lines[1])["data"] == "0051"
     trace.close()
 
 
-def test_killed_writer_keeps_everything_before_the_kill(tmp_path):
+def test_killed_writer_keeps_everything_flushed_before_the_kill(tmp_path):
+    """SIGKILL loses at most what was emitted after the last flush (emulators/trace.py: the
+    timer flushes within FLUSH_INTERVAL_S); what is on disk is whole lines, in order."""
     path = tmp_path / "killed.jsonl"
     script = textwrap.dedent(f"""
         import os, signal
@@ -54,12 +59,16 @@ def test_killed_writer_keeps_everything_before_the_kill(tmp_path):
         t = Trace({str(path)!r}, seed=3)
         for i in range(100):
             t.emit(i, "srf02", "serial", dir="dev>host", data=bytes([i]))
+        t.flush()
+        for i in range(100, 150):
+            t.emit(i, "srf02", "serial", dir="dev>host", data=bytes([i]))
         os.kill(os.getpid(), signal.SIGKILL)
     """)
     proc = subprocess.run([sys.executable, "-c", script], timeout=60)
     assert proc.returncode == -9
     parsed = read_trace(path)
-    assert [e["t_ns"] for e in parsed.events] == list(range(100))
+    got = [e["t_ns"] for e in parsed.events]
+    assert got[:100] == list(range(100)) and got == list(range(len(got)))
 
 
 def test_torn_last_line_is_reported_not_fatal():
