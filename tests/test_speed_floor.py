@@ -90,3 +90,31 @@ def test_adns_on_fast_floor_reports_what_it_reports_on_exact_floor():
         out.append(reports)
     assert any(r[1] or r[2] for r in out[0])  # the tour moved the mouse
     assert out[0] == out[1]
+
+
+@settings(max_examples=examples(15), deadline=None)
+@given(
+    mounts,
+    st.floats(0, 359, allow_nan=False),
+    st.lists(st.integers(1, 40_000_000), min_size=1, max_size=300),
+    st.sampled_from([400, 2000, 6400]),
+)
+def test_adns_batches_equal_the_frame_loop_at_any_poll_times(mount, turn_deg, gaps, fps):
+    """Motion_Burst reports through the per-phase batches (`WorldMotion.frame_motions`)
+    equal the per-frame loop over the exact floor, at random poll times and frame rates."""
+    from emulators.devices.adns3080 import ADNS3080Config
+
+    world = _tour(turn_deg, 2)
+    out = []
+    for source in _sources(world, mount):
+        dev = ADNS3080(source, config=ADNS3080Config(frame_rate_hz=fps))
+        reports, t = [], 1_000_000
+        for gap in gaps:
+            t += gap
+            dev.select(t)
+            dev.transfer(t, bytes([P.MOTION_BURST]), 1000)
+            reports.append(dev.transfer(t + 100_000, bytes(7), 1000))
+            dev.deselect(t + 200_000)
+            t += 200_000
+        out.append((reports, dev.position, dev.owed, dev.lost))
+    assert out[0] == out[1]

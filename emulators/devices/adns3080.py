@@ -209,37 +209,54 @@ class ADNS3080:
         if self.needs_reset or t_ns < self._ready_ns or self._reset_high_since is not None:
             self._frame_k = k  # no tracking: motion in these frames is not seen
             return
-        cpi, src, pos, owed, min_squal = self.cpi, self.source, self.position, self.owed, self.config.min_squal
+        cpi, src, min_squal = self.cpi, self.source, self.config.min_squal
         hi, lo = self.config.buffer_counts, -self.config.buffer_counts  # owed must stay in [lo, hi)
         # idle time in closed form: a source that can say where the floor stands still
         # (``still_between``) lets whole runs of still frames be skipped at once; each of
         # them would add exactly 0 counts in the loop below, so the result is the same
         still = getattr(src, "still_between", None) if self.closed_form else None
         check = still is not None  # look for a still run here (at the start, after a still frame)
+        batch = getattr(src, "frame_motions", None) if self.closed_form and still is not None else None
+        if batch is not None and getattr(src, "_timeline", None) is None:
+            batch = None  # an exact source (SONARHIL_EXACT=1): frame by frame
         j = self._frame_k + 1
         while j <= k:
             if check:
                 j = _first_moving_frame(still, o, f, j, k)  # type: ignore[arg-type]
                 if j > k:
                     break
+            if batch is not None:  # frames inside one drive phase at once, the same numbers
+                motions, j = batch(o, f, j, k)
+                for mx, my, squal in motions:
+                    if (mx or my) and squal >= min_squal:
+                        self._add_counts(mx, my, cpi, lo, hi)
+                if motions:
+                    check = not (motions[-1][0] or motions[-1][1])
+                    continue
             mx, my = src.ground_motion_m(o + (j - 1) * f, o + j * f)
             check = still is not None and not (mx or my)
             # SQUAL only gates motion: a still frame adds nothing whatever the floor, so it
             # is asked only for frames that moved (the robot stands still half of a run)
             if (mx or my) and src.surface_quality(o + j * f) >= min_squal:
-                for axis, m in ((0, mx), (1, my)):
-                    c = P.counts_from_m(m, cpi)
-                    pos[axis] += c
-                    owed[axis] += c
-                    if not lo <= owed[axis] < hi:  # the buffer is full: these counts are lost
-                        whole = math.floor(owed[axis])
-                        keep = min(hi - 1, max(lo, whole))
-                        self.lost[axis] += whole - keep
-                        owed[axis] -= whole - keep
-                        self._ovf[axis] = True
+                self._add_counts(mx, my, cpi, lo, hi)
             j += 1
         self._squal = src.surface_quality(o + k * f)  # the SQUAL register: the last frame's
         self._frame_k = k
+
+    def _add_counts(self, mx: float, my: float, cpi: int, lo: int, hi: int) -> None:
+        """One frame's ground motion (metres) into the delta buffers; counts beyond a full
+        buffer are lost (OVF)."""
+        pos, owed = self.position, self.owed
+        for axis, m in ((0, mx), (1, my)):
+            c = P.counts_from_m(m, cpi)
+            pos[axis] += c
+            owed[axis] += c
+            if not lo <= owed[axis] < hi:  # the buffer is full: these counts are lost
+                whole = math.floor(owed[axis])
+                keep = min(hi - 1, max(lo, whole))
+                self.lost[axis] += whole - keep
+                owed[axis] -= whole - keep
+                self._ovf[axis] = True
 
     # -- the reset line ----------------------------------------------------------------
     def set_reset_line(self, t_ns: int, high: bool) -> None:

@@ -122,6 +122,64 @@ class WorldMotion:
             dy += sy
         return dx / 100.0, dy / 100.0
 
+    def frame_motions(self, o: int, f: int, j: int, k: int) -> tuple[list[tuple[float, float, int]], int]:
+        """Frames ``j..`` of period ``f`` from ``o`` (frame i spans ``o + (i-1)f .. o + if``),
+        as long as each lies inside one drive phase: per frame ``(mx, my, squal)`` equal to
+        ``ground_motion_m`` over it and (where it moved) ``surface_quality`` at its end
+        (squal -1 where it did not move). Stops at frame ``k``, or before a frame that is not
+        inside one phase (the caller takes that one the general way); returns the list and
+        the next frame to do. The fast path only (`_timeline` set)."""
+        phases, _, ends = self._timeline = self.drive._timeline  # type: ignore[attr-defined]
+        out: list[tuple[float, float, int]] = []
+        t0 = o + (j - 1) * f
+        i = bisect.bisect_right(ends, t0)
+        if i >= len(phases):
+            return out, j
+        p = phases[i]
+        a, b = p.t0, p.t1
+        if t0 < a:
+            return out, j
+        last = min(k, (b - o) // f)  # the frames ending by the phase's end
+        if last < j:
+            return out, j
+        consts = self._motion_consts.get(id(p))
+        if consts is None:
+            consts = self._motion_consts[id(p)] = self._phase_consts(p)
+        drive, ux, uy, rot, c, s = consts
+        seg = self._squal_segments.get((id(p), False))
+        if seg is None:
+            seg = self._squal_segments[(id(p), False)] = self._segment(a, p, False)
+        floor, squal = seg
+        d = b - a
+        mx_cm = self.mount.x_cm
+        f0 = (t0 - a) / d
+        append = out.append
+        for n in range(j, last + 1):
+            t1 = o + n * f
+            f1 = (t1 - a) / d  # inside the phase: already in [0, 1], as frac's clamp leaves it
+            df = f1 - f0
+            f0 = f1
+            if df == 0.0:
+                append((0.0, 0.0, -1))
+                continue
+            if drive:
+                x, y = ux * df, uy * df
+            else:
+                dth = ux * df
+                x, y = uy * dth, mx_cm * dth
+            if rot is None:
+                sx, sy = c * x - s * y, s * x + c * y
+            else:
+                sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[rot]
+            mx, my = (0.0 + sx) / 100.0, (0.0 + sy) / 100.0
+            if not (mx or my):
+                append((mx, my, -1))
+            elif floor is None and t1 < b:
+                append((mx, my, squal))
+            else:
+                append((mx, my, self.surface_quality(t1)))
+        return out, last + 1
+
     def _phase_consts(self, p: Any) -> tuple[Any, ...]:
         """What `sensor_motion_cm` recomputes for phase ``p`` every frame: its vector (a
         drive) or turn angle in radians (a turn), and `geo.rotate_xy`'s rotation."""
