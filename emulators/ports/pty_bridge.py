@@ -55,6 +55,11 @@ from protocol.uart import LineConfig, LineConfigError
 CMSPAR = getattr(termios, "CMSPAR", 0o10000000000)
 BOTHER = getattr(termios, "BOTHER", 0o10000)
 TCGETS2 = 0x802C542A  # Linux: _IOR('T', 0x2A, struct termios2)
+SPIN_NS = 150_000  # reply pacing: the last stretch before a byte's time is spun, not slept
+# reply pacing: each byte goes into the pty this long after the host's UART has it, so the
+# clock thread's wake-up for it (late by tens of microseconds when idle) is absorbed and
+# every byte, the first of a reply too, is spun to its time: gaps of exactly one frame
+PACE_LEAD_NS = 300_000
 
 _SPEEDS = {
     getattr(termios, f"B{b}"): b
@@ -162,8 +167,8 @@ class PtyBridge:
         self._thread: threading.Thread | None = None
         self._dropping = 0  # bytes lost in the current run of a full buffer
         self._last_attrs: list[Any] | None = None
-        self._pending = bytearray()
-        self._next_ok = 0
+        self._pending: list[tuple[int, int]] = []  # (when it goes into the pty, byte)
+        self._last_target = -(1 << 62)
         self._drain_handle: Handle | None = None
         self.lost_bytes = 0
         self.stamped_bytes = 0  # bytes the shim delivered with their write() time (stamped_write)
@@ -340,23 +345,33 @@ class PtyBridge:
     def _to_host(self, t_ns: int, data: bytes) -> None:
         """Called (from the clock thread, under the endpoint lock) when the host's UART has a byte.
 
-        Real-time pacing guard: a late clock callback must not bunch bytes up, so a byte never
-        goes into the pty sooner than one device frame after the previous one actually did.
+        Pacing on the frame: each byte goes into the pty at its own scheduled time, ``t_ns``
+        (when the host's UART has it) + `PACE_LEAD_NS`, never sooner than one device frame
+        after the previous byte's scheduled time. Writes are anchored to the schedule, not to when the previous
+        write actually happened, so one late wake-up does not push every later byte late.
         """
-        self._pending.extend(data)
+        step = self.endpoint.device_line.byte_ns
+        for b in data:
+            target = max(int(t_ns) + PACE_LEAD_NS, self._last_target + step)
+            self._pending.append((target, b))
+            self._last_target = target
         self._drain()
 
     def _drain(self) -> None:
+        """Write the bytes that are due: sleep on the clock until ``SPIN_NS`` before a byte's
+        time, then spin to it (a timed wait wakes up tens of microseconds late)."""
         clock = self.endpoint.clock
         with self.endpoint.lock:
             self._drain_handle = None
             while self._pending:
-                now = clock.now_ns()
-                if now < self._next_ok:
-                    self._drain_handle = clock.call_at(self._next_ok, self._drain)
+                target, b = self._pending[0]
+                if clock.now_ns() < target - SPIN_NS:
+                    self._drain_handle = clock.call_at(target - SPIN_NS, self._drain)
                     return
-                self._write_now(bytes([self._pending.pop(0)]))
-                self._next_ok = clock.now_ns() + self.endpoint.device_line.byte_ns
+                while clock.now_ns() < target:
+                    pass
+                self._pending.pop(0)
+                self._write_now(bytes((b,)))
 
     def _write_now(self, data: bytes) -> None:
         if self.master is None:
