@@ -1,12 +1,15 @@
 """Mapper benchmarks, measured in one run (numbers for docs/mapper.md and the README):
 
-1. Virtual-time speed of the default run (`sonarhil run`: embedded arena, grid method):
-   simulated seconds per wall second.
+1. Virtual-time speed of the default run as `make run` does it: a whole `sonarhil run --out`
+   process (embedded arena, grid method, trace written), simulated seconds per wall second,
+   against the exact models (``SONARHIL_EXACT=1``) measured in the same run.
 2. Map integration throughput, sweeps per second, on a 20 m x 20 m canvas at 5 cm and
    1 cm cells, for both methods (numpy, as shipped) against a straightforward per-cell
    pure-Python baseline written here: the same model, cell by cell, over the same windows.
    The baseline's result is checked against the shipped one, so the ratio compares equal
-   work. The sweeps are the default run's own (real ranges, real poses).
+   work; both are timed on the same sweeps with a fresh map per pass. Beside it, the
+   shipped integration alone (one map, every sweep of the tour), in ms per sweep. The
+   sweeps are the default run's own (real ranges, real poses).
 
     .venv/bin/python bench/bench_mapper.py [--quick]
 """
@@ -16,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +39,9 @@ from mapper.mapping import (
     unit,
 )
 from mapper.mission import MissionConfig, run_mission
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_speed import run_once  # the whole-process default run, shared
 
 # ------------------------------------------------------------------ per-cell baselines
 
@@ -139,16 +146,19 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="fewer baseline sweeps")
     args = ap.parse_args()
 
-    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:  # what `make run` does: a whole process, trace written
+        exact = run_once(Path(tmp) / "exact", exact=True)
+        fast = run_once(Path(tmp) / "fast", exact=False)
+    for label, (wall, cpu, sim) in (("exact models (SONARHIL_EXACT=1)", exact), ("shipped (fast paths)", fast)):
+        print(
+            f"default run ({DEFAULT_SCENARIO}, grid, whole `sonarhil run --out` process, trace written), {label}: "
+            f"simulated {sim:.1f} s in {wall:.2f} s wall ({cpu:.2f} s CPU) -> {sim / wall:.1f} simulated s per wall s"
+        )
+    print(f"  shipped / exact: x{exact[0] / fast[0]:.2f} wall, x{exact[1] / fast[1]:.2f} CPU")
+
     scenario = load_scenario(DEFAULT_SCENARIO)
-    with MissionSession(scenario) as s:  # the default run's tour (no outputs, no scoring)
+    with MissionSession(scenario) as s:  # the tour's sweeps and poses for the map benches (no trace)
         res = run_mission(s.ports, s.clock, MissionConfig.build(**robot_mounts(scenario)), s.operator, s.observer)
-    wall = time.perf_counter() - t0
-    sim = res.sim_ns / 1e9
-    print(
-        f"default run ({DEFAULT_SCENARIO}, grid, {len(res.stops)} stops): simulated {sim:.1f} s "
-        f"in {wall:.2f} s wall -> {sim / wall:.1f} simulated s per wall s"
-    )
 
     sweeps = [s.sweep for s in res.stops]
     poses = res.est_poses
@@ -162,10 +172,15 @@ def main() -> int:
                     m.integrate(s, p)
                 return m
 
-            fast, _ = rate(shipped, sweeps, poses, 1.0)
-            bsw, bpo = sweeps[:n_base], poses[:n_base]
+            bsw, bpo = sweeps[:n_base], poses[:n_base]  # both timed on the same sweeps, a fresh map per pass
+            fast, _ = rate(shipped, bsw, bpo, 1.0)
             base_fn = baseline_grid if method == "grid" else baseline_paper
             slow, ref = rate(lambda sw, po: base_fn(canvas, sw, po), bsw, bpo, 0.0)
+            m = OccupancyGrid(canvas) if method == "grid" else PaperMap(canvas, keep_plots=False)
+            t_int = time.perf_counter()
+            for sw, po in zip(sweeps, poses):  # integration alone: one map, every sweep of the tour
+                m.integrate(sw, po)
+            per_sweep_ms = (time.perf_counter() - t_int) / len(sweeps) * 1000
             check = shipped(bsw, bpo)
             got = check.logodds if method == "grid" else check.free_layer
             ok = (
@@ -175,7 +190,8 @@ def main() -> int:
             )
             print(
                 f"{method:5s} {cell:g} cm cells ({canvas.n}x{canvas.n}): numpy {fast:9.1f} sweeps/s, "
-                f"per-cell Python {slow:8.3f} sweeps/s ({n_base} sweeps) -> x{fast / slow:,.0f}"
+                f"per-cell Python {slow:8.3f} sweeps/s (both on {n_base} sweeps) -> x{fast / slow:,.0f}; "
+                f"integration alone {per_sweep_ms:.2f} ms per sweep (target <= 1 ms)"
                 f"  [same map: {'yes' if ok else 'NO'}]"
             )
             if not ok:
