@@ -91,6 +91,8 @@ class VirtualSpiDev:
         self._speed = 0
         self._cshigh = False
         self._lsbfirst = False
+        self._mismatch_key: tuple[Any, ...] | None = None
+        self._mismatch_why: list[tuple[str, bool]] = []
         self._no_cs = False  # True: the transfers leave CS alone (a GPIO chip select, `cs_line`)
         self._threewire = False
         self._loop = False
@@ -212,7 +214,11 @@ class VirtualSpiDev:
         t_end = t0 + len(tx) * byte_ns
         t_release = t_end + delay_usecs * 1000
         dev = self._device
-        why = self._mismatch(speed, bits)
+        dev_limit = getattr(self._device, "spi_max_hz", None)
+        key = (self._mode, self._cshigh, bits, self._lsbfirst, speed, self._dev_mode(), self._dev_lsb(), dev_limit)
+        if key != self._mismatch_key:  # the same settings as the last frame: the same findings
+            self._mismatch_key, self._mismatch_why = key, self._mismatch(speed, bits)
+        why = self._mismatch_why
         garbage = any(fatal for _, fatal in why)
         if garbage:
             rx = bytes(self._rng.randrange(256) for _ in tx)
