@@ -194,14 +194,14 @@ class TxLine:
     @staticmethod
     def _frame_level(frame: _Frame, t: int) -> int:
         level = 1
-        for tt, lv in frame.transitions:
+        for tt, lv in frame.transitions or ():  # a bit-level line holds no fast frame (to_exact)
             if tt > t:
                 break
             level = lv
         return level
 
     def commit(self, horizon_ns: int) -> list[tuple[int, int]]:
-        times = sorted({t for f in self.frames for t, _ in f.transitions if self._committed <= t < horizon_ns})
+        times = sorted({t for f in self.frames for t, _ in f.transitions or () if self._committed <= t < horizon_ns})
         out: list[tuple[int, int]] = []
         for t in times:
             lv = 1
