@@ -27,20 +27,24 @@ class Floor:
         self._patches = [(geo.bbox(f.points), f.points, f.squal) for f in scenario.floor]
         self.default_squal = scenario.default_squal
 
-    def candidates(self, x0: float, y0: float, x1: float, y1: float) -> Floor:
-        """The same floor holding only the patches whose box meets the box ``x0..x1, y0..y1``:
-        it answers `surface_quality_at` like this one for every point inside that box."""
-        sub = Floor.__new__(Floor)
-        sub._patches = [p for p in self._patches if p[0][0] <= x1 and x0 <= p[0][2] and p[0][1] <= y1 and y0 <= p[0][3]]
-        sub.default_squal = self.default_squal
-        return sub
-
     def surface_quality_at(self, x_cm: float, y_cm: float) -> int:
         """SQUAL of the floor at a point: the last floor patch containing it, else the default."""
-        for (x0, y0, x1, y1), poly, squal in reversed(self._patches):  # called every mouse frame
-            if x0 <= x_cm <= x1 and y0 <= y_cm <= y1 and geo.point_in_polygon(x_cm, y_cm, poly):
-                return squal
-        return self.default_squal
+        return _squal_at(self._patches, self.default_squal, x_cm, y_cm)
+
+    def candidates(self, x0: float, y0: float, x1: float, y1: float) -> list[Patch]:
+        """The patches whose box meets the box ``x0..x1, y0..y1``, in order: with them,
+        `_squal_at` answers like `surface_quality_at` for every point inside that box."""
+        return [p for p in self._patches if p[0][0] <= x1 and x0 <= p[0][2] and p[0][1] <= y1 and y0 <= p[0][3]]
+
+
+Patch = tuple[tuple[float, float, float, float], Any, int]  # (bbox, polygon, squal)
+
+
+def _squal_at(patches: list[Patch], default: int, x_cm: float, y_cm: float) -> int:
+    for (x0, y0, x1, y1), poly, squal in reversed(patches):  # called every mouse frame
+        if x0 <= x_cm <= x1 and y0 <= y_cm <= y1 and geo.point_in_polygon(x_cm, y_cm, poly):
+            return squal
+    return default
 
 
 class _Drive(Protocol):
@@ -82,7 +86,7 @@ class WorldMotion:
         # operations per frame as `sensor_motion_cm` and `surface_quality`, so equal results
         self._timeline = getattr(drive, "_timeline", None) if not fastpath.exact() else None
         self._motion_consts: dict[int, tuple[Any, ...]] = {}
-        self._squal_segments: dict[tuple[int, bool], tuple[Floor | None, int]] = {}
+        self._squal_segments: dict[tuple[int, bool], tuple[list[Patch] | None, int]] = {}
 
     def ground_motion_m(self, t0_ns: int, t1_ns: int) -> tuple[float, float]:
         if self._timeline is None:
@@ -149,7 +153,7 @@ class WorldMotion:
         seg = self._squal_segments.get((id(p), False))
         if seg is None:
             seg = self._squal_segments[(id(p), False)] = self._segment(a, p, False)
-        floor, squal = seg
+        patches, squal = seg
         d = b - a
         mx_cm = self.mount.x_cm
         f0 = (t0 - a) / d
@@ -174,7 +178,7 @@ class WorldMotion:
             mx, my = (0.0 + sx) / 100.0, (0.0 + sy) / 100.0
             if not (mx or my):
                 append((mx, my, -1))
-            elif floor is None and t1 < b:
+            elif patches is None and t1 < b:
                 append((mx, my, squal))
             else:
                 append((mx, my, self.surface_quality(t1)))
@@ -208,15 +212,15 @@ class WorldMotion:
             seg = self._squal_segments.get(key)
             if seg is None:
                 seg = self._squal_segments[key] = self._segment(t_ns, phases[i] if i >= 0 else None, key[1])
-            floor, squal = seg
-            if floor is None:  # no patch can be under the sensor in this segment (or it stands)
+            patches, squal = seg
+            if patches is None:  # no patch can be under the sensor in this segment (or it stands)
                 return squal
-        else:
-            floor = self.floor
+            pose = self.drive.true_pose(t_ns)
+            return _squal_at(patches, self.floor.default_squal, *pose.to_world(self.mount.x_cm, self.mount.y_cm))
         pose = self.drive.true_pose(t_ns)
-        return floor.surface_quality_at(*pose.to_world(self.mount.x_cm, self.mount.y_cm))
+        return self.floor.surface_quality_at(*pose.to_world(self.mount.x_cm, self.mount.y_cm))
 
-    def _segment(self, t_ns: int, p: Any, standing: bool) -> tuple[Floor | None, int]:
+    def _segment(self, t_ns: int, p: Any, standing: bool) -> tuple[list[Patch] | None, int]:
         """A stretch of the timeline: standing (one pose: its SQUAL, computed once) or phase
         ``p`` (the patches whose box meets a box around every point the sensor passes:
         the sensor is within its mount radius of the centre, which moves on a segment)."""
@@ -225,4 +229,4 @@ class WorldMotion:
             return None, self.floor.surface_quality_at(*self.drive.true_pose(t_ns).to_world(mx, my))
         r = math.hypot(mx, my) * (1 + 1e-9) + 1e-6
         sub = self.floor.candidates(min(p.x0, p.x1) - r, min(p.y0, p.y1) - r, max(p.x0, p.x1) + r, max(p.y0, p.y1) + r)
-        return (sub, 0) if sub._patches else (None, self.floor.default_squal)
+        return (sub, 0) if sub else (None, self.floor.default_squal)
