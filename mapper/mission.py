@@ -27,9 +27,11 @@ from mapper.acquisition import Acquisition, AcquisitionConfig, MoveData, StopDat
 from mapper.clock import HostClock
 from mapper.drivers.adns3080 import ADNS3080Driver
 from mapper.drivers.cmps03 import CMPS03Driver
+from mapper.drivers.robot_link import RobotLinkDriver
 from mapper.drivers.srf02 import SRF02SerialDriver
 from mapper.drivers.tic import StepperAxis, TicSerialDriver
 from mapper.localization import DeadReckoning, MouseMount
+from mapper.localization_corrected import make_localizer
 from mapper.mapping import Canvas, MapBuilder, Pose, make_builder
 from protocol.cmps03 import CALIBRATION_POINT_DEG
 
@@ -71,7 +73,9 @@ class Observer(Protocol):
 
 class HostPorts(Protocol):
     """The ports a program opens: ``srf02`` and ``tic`` pyserial-like serial ports, ``smbus``
-    an smbus2-like bus (the CMPS03 at 0x60), ``spi`` a spidev-like device (the ADNS-3080)."""
+    an smbus2-like bus (the CMPS03 at 0x60), ``spi`` a spidev-like device (the ADNS-3080).
+    Optional ``robot``: the link to a robot that sweeps by itself (its firmware's reports,
+    mapper/drivers/robot_link.py); then ``srf02`` and ``tic`` are not used."""
 
     srf02: Any
     tic: Any
@@ -87,6 +91,7 @@ class MissionConfig:
     canvas: Canvas = field(default_factory=Canvas)
     max_stops: int | None = None  # None: every stop of the tour
     calibrate: bool = True
+    localization: str = "corrected"  # or "paper": the open-loop dead reckoning (mapper/localization_corrected.py)
 
     def __post_init__(self) -> None:
         _check_max_stops(self.max_stops)
@@ -103,6 +108,7 @@ class MissionConfig:
         max_stops: int | None = None,
         calibrate: bool = True,
         acquisition: dict[str, Any] | None = None,
+        localization: str = "corrected",
     ) -> MissionConfig:
         """From the robot's mounts: ``sonar`` (x cm, y cm, beam direction at shaft 0 in
         degrees from forward) and ``mouse`` (x cm, y cm, yaw deg of its +x axis), robot frame.
@@ -118,7 +124,7 @@ class MissionConfig:
             }
         )
         mount = MouseMount(x_cm=mouse[0], y_cm=mouse[1], yaw_deg=mouse[2], cpi=acq.cpi)
-        return cls(acq, mount, method, Canvas(canvas_cm, cell_cm), max_stops, calibrate)
+        return cls(acq, mount, method, Canvas(canvas_cm, cell_cm), max_stops, calibrate, localization)
 
 
 def _check_max_stops(max_stops: int | None) -> None:
@@ -148,6 +154,16 @@ class MissionResult:
     sim_ns: int
 
 
+class MissionInterrupted(Exception):
+    """The tour was stopped by a KeyboardInterrupt (SIGINT, or a signal the caller turns into
+    one) between or inside its steps; ``partial`` is what it had done: the stops swept so far,
+    their poses and the map they make (a sweep cut short may be in the map, not in ``stops``)."""
+
+    def __init__(self, partial: MissionResult) -> None:
+        super().__init__(f"interrupted after {len(partial.stops)} stop(s)")
+        self.partial = partial
+
+
 def run_mission(
     ports: HostPorts,
     clock: HostClock,
@@ -160,36 +176,50 @@ def run_mission(
     """The tour (see the module docstring). ``progress(done, total)`` is called with 0
     before the setup and after each stop."""
     cfg = config.acquisition
-    ranger = SRF02SerialDriver(ports.srf02, clock, address=0)
-    axis = StepperAxis(TicSerialDriver(ports.tic, clock, 14), clock, cfg.microsteps_per_rev)
     compass = CMPS03Driver(ports.smbus, clock)
     mouse = ADNS3080Driver(ports.spi, clock)
-    acq = Acquisition(ranger, axis, compass, mouse, clock, cfg)
-    dr = DeadReckoning(config.mouse)
+    robot = getattr(ports, "robot", None)  # firmware in the loop: the robot sweeps itself
+    if robot is not None:
+        acq = Acquisition(None, None, compass, mouse, clock, cfg, sweeper=RobotLinkDriver(robot))
+    else:
+        ranger = SRF02SerialDriver(ports.srf02, clock, address=0)
+        axis = StepperAxis(TicSerialDriver(ports.tic, clock, 14), clock, cfg.microsteps_per_rev)
+        acq = Acquisition(ranger, axis, compass, mouse, clock, cfg)
+    dr = make_localizer(config.localization, config.mouse)
     builder = make_builder(config.method, config.canvas)
     n = operator.stops if config.max_stops is None else min(config.max_stops, operator.stops)
     stops: list[StopData] = []
     moves: list[MoveData] = []
     est: list[Pose] = []
-    if progress:
-        progress(0, n)
-    acq.setup()
-    calibration = _calibrate_compass(acq, compass, dr.mount, operator, observer) if config.calibrate else None
-    for i in range(n):
-        if i > 0:
-            moves.append(acq.move(operator.start_move))
-        stop = acq.sweep()
-        if i == 0:
-            pose = dr.start(stop.bearing_deg)
-        else:
-            m = moves[-1]
-            pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg)
-        builder.integrate(stop.sweep, pose)
-        observer.swept(i, stop.t_ns, (pose.x_cm, pose.y_cm, pose.theta_deg), stop.raw_cm, stop.bearing_deg)
-        stops.append(stop)
-        est.append(pose)
+    calibration: Calibration | None = None
+    try:
         if progress:
-            progress(i + 1, n)
+            progress(0, n)
+        acq.setup()
+        calibration = _calibrate_compass(acq, compass, dr.mount, operator, observer) if config.calibrate else None
+        for i in range(n):
+            if i > 0:
+                moves.append(acq.move(operator.start_move))
+            stop = acq.sweep()
+            if i == 0:
+                pose = dr.start(stop.bearing_deg)
+            else:
+                m = moves[-1]
+                pose = dr.move(m.t_start_ns, m.polls, m.compass, stop.bearing_deg, squals=m.squals)
+            refine = getattr(dr, "refine", None)  # the matched localization: sweep-to-map matching
+            if refine is not None:
+                pose = refine(stop.sweep, pose)
+            builder.integrate(stop.sweep, pose)
+            stops.append(stop)
+            est.append(pose)
+            observer.swept(i, stop.t_ns, (pose.x_cm, pose.y_cm, pose.theta_deg), stop.raw_cm, stop.bearing_deg)
+            if progress:
+                progress(i + 1, n)
+    except KeyboardInterrupt as exc:
+        partial = MissionResult(
+            config, builder, est, stops, moves[: max(0, len(stops) - 1)], calibration, clock.now_ns()
+        )
+        raise MissionInterrupted(partial) from exc
     return MissionResult(config, builder, est, stops, moves, calibration, clock.now_ns())
 
 

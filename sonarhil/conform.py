@@ -228,7 +228,7 @@ def normalise(finding: Any) -> dict[str, Any]:
 def run_rules(events: list[dict[str, Any]], header: dict[str, Any]) -> list[Any]:
     """Every rule; the header goes to rules that take it."""
     if "header" in inspect.signature(check_trace).parameters:
-        return list(check_trace(events, header=header))  # type: ignore[call-arg]
+        return list(check_trace(events, header=header))
     return list(check_trace(events))
 
 

@@ -27,7 +27,10 @@ from sonarhil import cli, options, serve
 
 SONARHIL = [sys.executable, "-m", "sonarhil"]
 COMMANDS = list(cli.SUBCOMMANDS)
-ONE_STOP = "[[stops]]\nx_cm = 0\ny_cm = 0\n"
+ONE_STOP = (  # one stop in a room: the smallest scenario that can be right
+    "[[walls]]\nclosed = true\npoints = [[-100, -100], [100, -100], [100, 100], [-100, 100]]\n"
+    "[[stops]]\nx_cm = 0\ny_cm = 0\n"
+)
 PARSER = cli.build_parser()
 
 
@@ -94,7 +97,7 @@ def test_no_package_imports_pytest_or_hypothesis_at_run_time():
 def test_top_level_help_lists_run_first_and_reads_like_a_manual(capsys):
     text = help_text(capsys)
     listed = [m.group(1) for m in re.finditer(r"^    (\w+) ", text, re.M)]
-    assert listed == ["run", "serve", "exec", "check", "conform", "golden"]
+    assert listed == list(cli.SUBCOMMANDS) and listed[:4] == ["run", "serve", "exec", "check"]
     assert "examples:" in text and "--version" in text and "SONARHIL_DEBUG=1" in text
     assert "``" not in text and "a module" not in text and "add_parser" not in text
 
@@ -112,7 +115,7 @@ def test_run_help_shows_its_defaults(capsys):
     text = " ".join(help_text(capsys, "run").split())
     for default in (
         "(default: arena)",
-        "(default: out/run)",
+        "(default: out/SCENARIO-METHOD",
         "(default: the scenario's seed, 0 if its file sets none)",
         "(default: grid)",
         "in cm, 1..100 (default: 5)",
@@ -336,6 +339,26 @@ def test_a_bad_bench_file_names_the_file_and_field_once(capsys, tmp_path):
     assert cli.main(["serve", "--bench", str(bench)]) == 2
     err = capsys.readouterr().err
     assert err.count(str(bench)) == 1 and err.count("srf02.mode") == 1 and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("command", ["serve", "exec"])
+def test_a_misspelled_fault_target_names_the_file_line_and_target_once(capsys, tmp_path, command):
+    bench = tmp_path / "bench.toml"
+    bench.write_text("seed = 1\n[faults.srf2]\ndrop = 0.1\n")
+    argv = [command, "--bench", str(bench)] + (["--", "true"] if command == "exec" else [])
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{bench}:2: faults.srf2: " in err and err.count(str(bench)) == 1 and err.count("srf2:") == 1
+    assert len(err.splitlines()) == 1
+
+
+def test_a_bad_scenario_names_the_file_line_and_field_once(capsys, tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(ONE_STOP.replace("x_cm = 0", 'x_cm = "a"'))
+    assert cli.main(["run", str(scenario), "--no-progress", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{scenario}:5: stops[0].x_cm: must be a number" in err
+    assert err.count(str(scenario)) == 1 and err.count("x_cm") == 1 and len(err.splitlines()) == 1
 
 
 # ---------------------------------------------------------------- unexpected errors
