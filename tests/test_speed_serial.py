@@ -61,13 +61,13 @@ def test_fast_line_equals_bit_level_line(ops, step):
         if o[0] == "poll":
             poll_until(t + o[1])
             t += o[1]
-            both(lambda line: line.poll(t))
+            both(lambda line, t=t: line.poll(t))
         elif o[0] == "host":
-            both(lambda line: line.host_write(t, o[1]))
+            both(lambda line, t=t, o=o: line.host_write(t, o[1]))
         elif o[0] == "dev":
-            both(lambda line: line.device_write(t, o[1], driver=o[2]))
+            both(lambda line, t=t, o=o: line.device_write(t, o[1], driver=o[2]))
         else:
-            both(lambda line: line.set_host(t, CONFIGS[o[1]], INPUTS[o[2]]))
+            both(lambda line, t=t, o=o: line.set_host(t, CONFIGS[o[1]], INPUTS[o[2]]))
         t += step
     poll_until(1 << 60)
     assert fast.next_deadline() is None
