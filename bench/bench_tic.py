@@ -19,8 +19,11 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+import os
+
 import serial
 
+from emulators import fastpath
 from emulators.buses.i2c import I2CBus
 from emulators.clock import VirtualClock
 from emulators.devices.tic import TicController, TicI2C
@@ -77,17 +80,33 @@ def run_eval(n: int = 200_000) -> float:
     return n / (time.perf_counter() - w0)
 
 
+def run_serial_exact() -> tuple[float, float, int, float]:
+    """The serial sweep through the bit-level line model (``SONARHIL_EXACT=1``): the baseline."""
+    os.environ[fastpath.EXACT_ENV] = "1"
+    try:
+        return run_serial()
+    finally:
+        del os.environ[fastpath.EXACT_ENV]
+
+
 def main() -> None:
+    walls = {}
     for name, fn, unit in (
         ("I2C (VirtualSMBus)", run_i2c, "transactions"),
+        ("serial, bit-level line", run_serial_exact, "bytes on the line"),
         ("serial (sonarhil://tic)", run_serial, "bytes on the line"),
     ):
         best = min((fn() for _ in range(3)), key=lambda r: r[1])
         virt, wall, n, angle = best
+        walls[name] = wall
         print(
             f"{name:26s} sweep: {virt:7.3f} s virtual, {wall:6.3f} s wall, "
             f"{virt / wall:7.1f}x real time, {n} {unit}, final shaft {angle:.3f} deg"
         )
+    print(
+        f"serial fast path vs the bit-level line (same run): "
+        f"x{walls['serial, bit-level line'] / walls['serial (sonarhil://tic)']:.2f}"
+    )
     print(f"shaft_angle_deg evaluations: {max(run_eval() for _ in range(3)):,.0f} per second")
 
 
