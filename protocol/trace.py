@@ -20,8 +20,8 @@ then one event a line, each with at least ``t_ns`` (int), ``port`` and ``kind``:
   ``target``, and per fault ``byte``/``bit``/``reply``/``reply_no``/``delay_ns``/``until_ns``)
 - ``truth``: ground truth (a ping's true distance, echo or none; a pose)
 
-Each event is written and flushed as it happens, so a killed run keeps everything up to
-the kill; the reader tolerates a torn last line and says so.
+The writer buffers and flushes within a quarter second, at close, at exit and on SIGTERM, so a
+SIGKILL loses at most the last moments of a run; the reader tolerates a torn last line and says so.
 """
 
 from __future__ import annotations
