@@ -66,7 +66,9 @@ class LinkDevice:
                     fields["why"] = "framing error on the link"
                 self.trace.emit(item.t_ns, "link", "serial", **fields)
             self.received.append((item.t_ns, data))
-            self._to_client(data)
+            # s51 runs ahead of the clock: the base station gets the byte when the clock is at
+            # its stop bit, not before the firmware sent it
+            self.clock.call_at(item.t_ns, lambda data=data: self._to_client(data))
 
     def next_deadline(self) -> int | None:
         return self._rx.next_decision_ns()

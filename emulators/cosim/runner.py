@@ -87,7 +87,7 @@ class FirmwareCosim:
         *,
         ranging: Any = None,
         xtal_hz: int = 11_059_200,
-        quantum_ns: int = 250_000_000,
+        quantum_ns: int = 10_000_000,
     ) -> None:
         self.clock, self.trace, self.rxd, self.stepper, self.link = clock, trace, rxd, stepper, link
         self.ranging = ranging  # callable(t_ns) -> bool: the SRF02 is ranging
@@ -141,6 +141,7 @@ class FirmwareCosim:
         cands += [d for d in (host, self.link.next_deadline()) if d is not None]
         cands += [d + answer_ns for d in (dev, model) if d is not None]
         cands += [max(t, self._rx_free_ns) for t, _ in self._pending_rx]
+        cands.append(self._rx_free_ns)  # the receiver checks every cycle until then: s51 is slower
         later = [c for c in cands if c > self.now_ns]
         return min(later) if later else self.now_ns + 1
 
@@ -152,6 +153,7 @@ class FirmwareCosim:
         now = self.clock.now_ns()
         self.rxd.service()
         self._deliver_rx()
+        self.sim.watch_rx(self.now_ns < self._rx_free_ns)  # until the receiver has taken it
         horizon = self._horizon(max(now, self.now_ns))
         want_ticks = (horizon - self.now_ns) * self.xtal_hz // NS_PER_S
         n = max(1, int(want_ticks / self._cpi))

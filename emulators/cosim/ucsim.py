@@ -2,18 +2,22 @@
 
 The console is s51's own (``-c -``: stdin/stdout pipes, made interactive so every answer
 ends with a NUL prompt, ``-P``). Not the TCP console (``-Z PORT``): ucsim binds it to
-0.0.0.0, every network listener of this project binds 127.0.0.1, and the pipe answers as
-fast (docs/firmware.md, "Lockstep"). Port pins are recorded by ucsim's VCD dumper (exact
-simulated times, no stop); UART input comes from a FIFO (``-S in=``).
+0.0.0.0, every network listener of this project binds 127.0.0.1. Port pins are recorded by
+ucsim's VCD dumper (exact simulated times, no stop); UART input comes from a FIFO (``-S in=``).
 
-Facts of this ucsim measured on this machine (docs/firmware.md): ``step N`` counts
-instructions (a unit such as ``1ms`` is ignored); an event breakpoint (``break sfr w
-0x99``) stops a step after the writing instruction; every console exchange while the
-simulation is stopped takes about 100 ms of wall time, however short the command, so the
-runner batches commands (one exchange a lockstep turn) and stops only where it must.
-A keep-alive (a harmless command every millisecond, so s51 never idles) cut an exchange
-to about 5 ms, but s51 echoes console input as it reads it, interleaved with its answers,
-so answers could no longer be told apart reliably; it is not used (docs/firmware.md).
+Facts of this ucsim (its source, sim/ucsim in SDCC 4.2.0, and measured: docs/firmware.md):
+``step N`` counts instructions (``step N clk`` does not stop); an event breakpoint (``break
+sfr w 0x99``) stops a step after the writing instruction; console input that arrives while
+a step runs stops it ("User stopped"), so a step is sent alone. While stopped, s51's main
+loop sleeps 100 ms whenever no console has input (``loop_delay``), so each exchange cost
+~100 ms of wall time: s51 runs with `emulators.cosim.wake`'s preload library, which turns
+that sleep into a wait for console input, and an exchange costs well under a millisecond.
+Otherwise the UART's receiver reads its input FIFO only in that idle loop or every 10^6
+loop turns while running (``cperiod``), whose phase depends on the host's timing; with
+``uart0_check_often`` it reads it at every simulated cycle, so a byte written before a step
+is taken at the step's first cycle the receiver is free, whatever the host's timing. That
+costs a system call a cycle (s51 runs ~4x slower), so it is on only while a byte given to
+the receiver may not have been taken yet (`Ucsim.watch_rx`).
 """
 
 from __future__ import annotations
@@ -23,12 +27,12 @@ import re
 import shutil
 import subprocess
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from emulators.cosim.wake import wake_library
+
 S51 = "s51"
-RX_SETTLE_S = 0.15  # longer than s51's ~100 ms idle loop
 _STEPPED = re.compile(r"\(109\) stepped (\d+) ticks")
 _TOTAL = re.compile(r"Total time since last reset= [0-9.]+ sec \((\d+) clks\)")
 _SFR = re.compile(r"0x([0-9a-f]{2}) [A-Z0-9_]+:\s+0b[01]{8} 0x([0-9a-f]{2})")
@@ -70,15 +74,22 @@ class Ucsim:
         self.vcd = self.dir / "pins.vcd"
         # our end of the FIFO first, read-write, so s51's open does not block
         self._rx = os.open(self.rx_fifo, os.O_RDWR | os.O_NONBLOCK)
+        wake = wake_library()
+        env = dict(os.environ)
+        if wake is not None:
+            env["LD_PRELOAD"] = " ".join(p for p in (str(wake), env.get("LD_PRELOAD", "")) if p)
         self.proc = subprocess.Popen(
             [exe, "-t", "51", "-X", str(xtal_hz), "-P", "-b", "-c", "-", "-S", f"in={self.rx_fifo},out=/dev/null"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             bufsize=0,
+            env=env,
         )
+        self.fast_console = wake is not None  # the idle loop wakes on input (emulators/cosim/wake.py)
         self._buf = b""
         self.exchanges = 0
+        self._watching_rx = False
         self.ticks = 0  # oscillator periods simulated since reset
         self._vcd_offset = 0
         self._vcd_partial = b""
@@ -172,15 +183,17 @@ class Ucsim:
         return StepResult(self.ticks, wrote, int(tx[-1][1], 16), values)
 
     def receive(self, data: bytes) -> None:
-        """Bytes for the UART's receiver, before the next step.
-
-        s51 reads its UART input file in its idle command loop (about every 100 ms of wall
-        time), not at a simulated instant: waiting RX_SETTLE_S with the simulation stopped,
-        then one exchange, lets that loop take the byte first, so the next step starts with
-        it whatever the host's timing (docs/firmware.md, "Lockstep")."""
+        """Bytes for the UART's receiver, taken from the next step on (with `watch_rx` on:
+        the write is in the FIFO before the step command is sent, so the byte's frame starts
+        at that step's first cycle the receiver is free, and ucsim sets RI one frame later)."""
+        self.watch_rx(True)
         os.write(self._rx, data)
-        time.sleep(RX_SETTLE_S)
-        self.batch([])
+
+    def watch_rx(self, on: bool) -> None:
+        """Have the UART check its input at every cycle (``uart0_check_often``), or not."""
+        if on != self._watching_rx:
+            self._watching_rx = on
+            self.batch([f"expression uart0_check_often={int(on)}"])
 
     # --- pins ----------------------------------------------------------------------------
     def pin_changes(self) -> list[tuple[int, str, int]]:
