@@ -85,3 +85,20 @@ def test_buggy_firmware_is_caught_by_its_rule(images, tmp_path, variant, rule, u
     _, events, _ = _run(images / f"sonar_{variant}.ihx", until_ns, tmp_path, variant)
     found = {f.rule for f in check_trace(events)}
     assert rule in found, found
+
+
+def test_the_base_station_gets_the_report_only_after_the_firmware_sent_it(images, tmp_path):
+    """s51 runs ahead of the clock: the link device hands each byte to the TCP client when
+    the clock reaches its stop bit, so the next sweep's 'S' (written as soon as the report
+    was read) is on RXD after the report's last byte, and never collides with the SRF02."""
+    trace = tmp_path / "two.jsonl"
+    with FirmwareSession(images / "sonar.ihx", load_scenario("paper-fig3"), trace_path=trace) as s:
+        s.boot()
+        s.sweep()
+        s.sweep()
+        events = list(s.trace.events or [])
+    report = [e["t_ns"] for e in events if e["port"] == "link" and e["kind"] == "serial"]
+    cmds = [e["t_ns"] for e in events if e["kind"] == "serial" and e.get("src") == "link"]
+    assert len(report) == 1 + 2 * 29 and len(cmds) == 2  # 'B', two reports; two 'S'
+    assert report[29] < cmds[1] < report[30]  # the first report's checksum, the second's 'R'
+    assert not [e for e in events if e["kind"] == "collision"]

@@ -1,6 +1,8 @@
 """The robot-link codec (protocol/robot_link.py) and the base station's driver and sweep hook
 (mapper/drivers/robot_link.py, mapper.acquisition), without s51."""
 
+from pathlib import Path
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -104,3 +106,27 @@ def test_uart_line_from_the_8051s_sfrs():
         uart_line(0x10, 0x00, 0x21, 0xFD, xtal)  # mode 0: a shift register
     with pytest.raises(FirmwareLineError):
         uart_line(0xD8, 0x00, 0x11, 0xFD, xtal)  # Timer 1 in mode 1: no steady baud
+
+
+def test_s51_runs_with_the_wake_library_and_watches_its_uart_only_while_a_byte_is_due():
+    """emulators/cosim/wake.py is built and preloaded (s51's idle loop wakes on console
+    input); ``uart0_check_often`` is on from a delivered byte until watch_rx(False)."""
+    from emulators.cosim.ucsim import Ucsim
+    from tests.test_firmware import BUILD
+
+    sim = Ucsim(BUILD / "sonar.ihx")
+    try:
+        assert sim.fast_console
+        env = Path(f"/proc/{sim.proc.pid}/environ").read_bytes().split(b"\0")
+        assert any(e.startswith(b"LD_PRELOAD=") and b"s51_wake.so" in e for e in env)
+
+        def often() -> str:
+            return sim.batch(["expression uart0_check_often"]).split()[-1]
+
+        assert often() == "0"
+        sim.receive(b"S")
+        assert often() == "1"
+        sim.watch_rx(False)
+        assert often() == "0"
+    finally:
+        sim.close()

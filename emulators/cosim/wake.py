@@ -9,7 +9,8 @@ at most the same time: the loop wakes as soon as a command arrives and still sle
 (no busy loop). What s51 simulates is unchanged: the simulation is stopped in that loop.
 
 The library is compiled from ``SOURCE`` with the host's C compiler on first use in a process
-(a few tens of ms); without a compiler s51 runs unchanged (slow, same traces).
+(a few tens of ms); without a compiler, or with ``SONARHIL_S51_WAKE=0`` in the environment
+(bench/bench_firmware.py ``--compare``), s51 runs unchanged: ~100 ms an exchange, same traces.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ _failed = False
 def wake_library() -> Path | None:
     """The compiled library (one per process), or None when no C compiler could build it."""
     global _built, _failed
+    if os.environ.get("SONARHIL_S51_WAKE") == "0":
+        return None
     if _built is not None or _failed:
         return _built
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
