@@ -31,6 +31,7 @@ from xml.etree import ElementTree as ET
 from conformance import readings as rd
 from conformance.rules import RULES, check_trace
 from emulators.served import ServedRig
+from emulators.world.scenario import load_scenario
 from protocol.trace import read_trace
 from sonarhil.execute import WORLD_HELP, add_world_option, bench_and_world, run_program
 from sonarhil.options import BENCH_HELP, HelpFormatter, add_rig_options
@@ -65,7 +66,8 @@ EPILOG = """\
 examples:
   sonarhil conform -- python3 my_driver.py {srf02_tty} {i2c_dev} {spi_dev}
   sonarhil conform --json out.jsonl --junit out.xml -- ./firmware-test
-  sonarhil conform --target-cm 42 --fail-on warning -- python3 ranger.py {srf02_tty}"""
+  sonarhil conform --target-cm 42 --fail-on warning -- python3 ranger.py {srf02_tty}
+  sonarhil conform --firmware firmware/build/sonar.ihx --junit fw.xml   (no CMD: the 8051 under s51)"""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -94,6 +96,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=DEFAULT_TIMEOUT_S,
         metavar="S",
         help=f"kill the program after S seconds, a failure (default {DEFAULT_TIMEOUT_S:g})",
+    )
+    parser.add_argument(
+        "--firmware",
+        metavar="FILE.ihx",
+        help="judge the robot's 8051 firmware instead of a program: it runs under s51 in virtual time, "
+        "the base station touring the scenario's stops and asking it to sweep at each (docs/firmware.md); no CMD",
     )
     parser.add_argument("cmd", nargs=argparse.REMAINDER, metavar="-- CMD ARGS...", help="the program and its arguments")
     parser.set_defaults(func=run)
@@ -334,6 +342,8 @@ def run(args: argparse.Namespace) -> int:
     cmd = list(args.cmd)
     if cmd and cmd[0] == "--":
         cmd = cmd[1:]
+    if getattr(args, "firmware", None) is not None:
+        return _conform_firmware_run(args, cmd)
     if not cmd:
         raise ValueError("no command given: sonarhil conform [options] -- CMD ARGS...")
     if not args.timeout > 0:
@@ -395,6 +405,72 @@ def _conform(args: argparse.Namespace, cmd: list[str], bench: Any, scenario: Any
         scenario=scenario.name if scenario is not None else None,
         findings=findings,
         readings=len(out.readings),
+        fail_on=args.fail_on,
+        torn_tail=trace.torn_tail,
+    )
+    human_report(verdict, sys.stdout)
+    if args.json:
+        write_json(verdict, args.json)
+    if args.junit:
+        write_junit(verdict, args.junit)
+    sys.stdout.flush()
+    return 1 if verdict.failed else 0
+
+
+# --------------------------------------------------------------------------- --firmware FILE.ihx
+
+
+def _conform_firmware_run(args: argparse.Namespace, cmd: list[str]) -> int:
+    """`conform --firmware`: the options checked, the trace's place, then `_conform_firmware`."""
+    if cmd:
+        raise ValueError("--firmware judges the firmware itself: give no CMD after it")
+    if not Path(args.firmware).is_file():
+        raise ValueError(f"--firmware {args.firmware}: no such file (build it with `make firmware`)")
+    if args.target_cm is not None:
+        raise ValueError("--firmware needs a world (--scenario): the firmware sweeps the robot's stops")
+    if args.bench:
+        raise ValueError("--firmware builds its own rig (the SRF02 on the 8051's UART): --bench does not apply")
+    scenario = load_scenario(args.scenario or DEFAULT_SCENE)
+    with tempfile.TemporaryDirectory(prefix="sonarhil-conform-") as tmp:
+        trace_path = args.trace or str(Path(tmp) / "trace.jsonl")
+        return _conform_firmware(args, scenario, trace_path, keep=args.trace is not None)
+
+
+def _conform_firmware(args: argparse.Namespace, scenario: Any, trace_path: str, keep: bool) -> int:
+    """The firmware under s51 in lockstep with the virtual clock (emulators/cosim), through the
+    same mission as `sonarhil run --firmware` (no compass calibration: that is the base
+    station's), then every rule over its trace; the "program" fails when the mission does
+    (no boot, a bad report). No readings check: the firmware prints none (its reports are
+    mapped by `sonarhil run --firmware`)."""
+    from emulators.cosim.session import firmware_mission
+    from emulators.session import robot_mounts
+    from mapper.mission import MissionConfig, run_mission
+    from protocol.robot_link import ReportError
+
+    argv = ["--firmware", str(args.firmware)]
+    mounts = robot_mounts(scenario)
+    config = MissionConfig.build(sonar=mounts["sonar"], mouse=mounts["mouse"], calibrate=False)
+    header = {"command": "conform", "argv": argv, "scenario": scenario.name}
+    t0 = time.monotonic()
+    status = 0
+    with firmware_mission(args.firmware)(scenario, seed=args.seed, trace_path=trace_path, header=header) as session:
+        try:
+            run_mission(session.ports, session.clock, config, session.operator, session.observer)
+        except (ReportError, TimeoutError, OSError) as exc:
+            print(f"sonarhil conform: the firmware's mission failed: {exc}", file=sys.stderr)
+            status = 1
+    trace = read_trace(trace_path)
+    events = sorted(trace.events, key=lambda e: e["t_ns"])  # s51's ports are written ahead (docs/firmware.md)
+    findings = sorted((normalise(f) for f in run_rules(events, trace.header)), key=lambda f: (f["t_ns"], f["rule"]))
+    verdict = Verdict(
+        argv=argv,
+        status=status,
+        timed_out=False,
+        wall_s=time.monotonic() - t0,
+        events=len(events),
+        trace=trace_path if keep else None,
+        scenario=scenario.name,
+        findings=findings,
         fail_on=args.fail_on,
         torn_tail=trace.torn_tail,
     )

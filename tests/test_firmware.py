@@ -102,3 +102,20 @@ def test_the_base_station_gets_the_report_only_after_the_firmware_sent_it(images
     assert len(report) == 1 + 2 * 29 and len(cmds) == 2  # 'B', two reports; two 'S'
     assert report[29] < cmds[1] < report[30]  # the first report's checksum, the second's 'R'
     assert not [e for e in events if e["kind"] == "collision"]
+
+
+def test_conform_firmware_reference_is_clean_and_a_buggy_variant_fails(images, tmp_path, capsys):
+    """`sonarhil conform --firmware FILE.ihx`: the reference firmware in paper-fig3 passes every
+    rule (exit 0, --json summary, --junit with no failure); the phase-order variant fails on
+    stepper-phase-sequence (STEP-DEC-1), exit 1; a CMD with --firmware is refused (exit 2)."""
+    js, xml = tmp_path / "ref.jsonl", tmp_path / "ref.xml"
+    assert cli.main(["conform", "--firmware", str(images / "sonar.ihx"), "--json", str(js), "--junit", str(xml)]) == 0
+    summary = json.loads(js.read_text().splitlines()[-1])["summary"]
+    assert summary["findings"] == 0 and summary["events"] > 1000 and summary["program"]["status"] == 0
+    assert 'failures="0"' in xml.read_text()
+    bad = tmp_path / "bad.jsonl"
+    assert cli.main(["conform", "--firmware", str(images / "sonar_phase_order.ihx"), "--json", str(bad)]) == 1
+    rules = {json.loads(line).get("rule") for line in bad.read_text().splitlines()}
+    assert "stepper-phase-sequence" in rules
+    assert "FAIL" in capsys.readouterr().out
+    assert cli.main(["conform", "--firmware", str(images / "sonar.ihx"), "--", "true"]) == 2

@@ -17,6 +17,7 @@ and thread, so which bytes a read returns never depends on the host's scheduling
 
 from __future__ import annotations
 
+import functools
 import socket
 from typing import Any
 
@@ -68,7 +69,7 @@ class LinkDevice:
             self.received.append((item.t_ns, data))
             # s51 runs ahead of the clock: the base station gets the byte when the clock is at
             # its stop bit, not before the firmware sent it
-            self.clock.call_at(item.t_ns, lambda data=data: self._to_client(data))
+            self.clock.call_at(item.t_ns, functools.partial(self._to_client, data))
 
     def next_deadline(self) -> int | None:
         return self._rx.next_decision_ns()
