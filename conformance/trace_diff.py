@@ -83,15 +83,19 @@ def items_by_port(
     ignore_kinds: Iterable[str] = (),
     ports: Iterable[str] | None = None,
     bus_only: bool = False,
+    seen: set[str] | None = None,
 ) -> dict[str, list[Item]]:
     """Each port's items in recorded order (see the module doc); ``bus_only``: only serial, I2C
-    and SPI events, and only their wire content (`BUS_FIELDS`)."""
+    and SPI events, and only their wire content (`BUS_FIELDS`). ``seen`` collects every port
+    the trace has, filtered or not (a ``--port`` that names none of them is a mistake)."""
     fields, kinds = frozenset(ignore_fields), frozenset(ignore_kinds)
     wanted = None if ports is None else frozenset(ports)
     describer = Describer()
     out: dict[str, list[Item]] = {}
     for ev in events:
         text = describer.describe(ev)
+        if seen is not None:
+            seen.add(ev["port"])
         if ev["kind"] in kinds or (wanted is not None and ev["port"] not in wanted):
             continue
         if bus_only and ev["kind"] not in BUS_FIELDS:
@@ -139,21 +143,67 @@ def diff_items(a: dict[str, list[Item]], b: dict[str, list[Item]], tolerance_ns:
     return result
 
 
+WHOLE = 1000  # a middle of up to this many items a side is aligned by difflib at once
+WINDOW = 128  # a longer one in windows of this many items a side (difflib is worse than quadratic)
+
+
 def _opcodes(a: list[str], b: list[str]) -> list[tuple[str, int, int, int, int]]:
     """difflib's opcodes, with the common head and tail taken off first: two recordings of
-    one session mostly agree, and difflib is quadratic in what it is given."""
+    one session mostly agree, and difflib is quadratic (or worse) in what it is given. A long
+    middle (two runs that differ all through: every other mouse report changed) is aligned
+    window by window (`_windowed`); a whole SequenceMatcher over 70,000 items did not finish."""
     n = min(len(a), len(b))
     head = next((i for i in range(n) if a[i] != b[i]), n)
     tail = 0
     while tail < n - head and a[len(a) - 1 - tail] == b[len(b) - 1 - tail]:
         tail += 1
     out: list[tuple[str, int, int, int, int]] = [("equal", 0, head, 0, head)] if head else []
-    mid = difflib.SequenceMatcher(None, a[head : len(a) - tail], b[head : len(b) - tail], autojunk=False)
-    for op, i1, i2, j1, j2 in mid.get_opcodes():
+    ma, mb = a[head : len(a) - tail], b[head : len(b) - tail]
+    ops: list[tuple[str, int, int, int, int]]
+    if len(ma) <= WHOLE and len(mb) <= WHOLE:
+        ops = list(difflib.SequenceMatcher(None, ma, mb, autojunk=False).get_opcodes())
+    else:
+        ops = _windowed(ma, mb)
+    for op, i1, i2, j1, j2 in ops:
         out.append((op, i1 + head, i2 + head, j1 + head, j2 + head))
     if tail:
         out.append(("equal", len(a) - tail, len(a), len(b) - tail, len(b)))
     return out
+
+
+def _windowed(a: list[str], b: list[str]) -> list[tuple[str, int, int, int, int]]:
+    """Opcodes a window at a time: a common run is taken as it comes; otherwise difflib aligns
+    the next `WINDOW` items of each side and the ops that start in the window's first half are
+    kept (what lies near the window's end is aligned again with what follows). Cost: linear in
+    the length. A missing or extra run longer than half a window is paired as changed items."""
+    out: list[tuple[str, int, int, int, int]] = []
+    i = j = 0
+    half = WINDOW // 2
+    while i < len(a) or j < len(b):
+        k = 0
+        while i + k < len(a) and j + k < len(b) and a[i + k] == b[j + k]:
+            k += 1
+        if k:
+            out.append(("equal", i, i + k, j, j + k))
+            i, j = i + k, j + k
+            continue
+        wa, wb = a[i : i + WINDOW], b[j : j + WINDOW]
+        ops: list[tuple[str, int, int, int, int]] = list(
+            difflib.SequenceMatcher(None, wa, wb, autojunk=False).get_opcodes()
+        )
+        if i + len(wa) < len(a) or j + len(wb) < len(b):  # not the last window: keep its first half
+            ops = [op for op in ops if op[1] < half and op[3] < half] or ops[:1]
+        for op, i1, i2, j1, j2 in ops:
+            out.append((op, i + i1, i + i2, j + j1, j + j2))
+        i, j = i + ops[-1][2], j + ops[-1][4]
+    return out
+
+
+def _us(ns: int, sign: str = "") -> str:
+    """Nanoseconds as microseconds to the ns, never in exponent form (``:g`` wrote a 192 s
+    difference as 1.92449e+08)."""
+    text = f"{ns / 1000:{sign}.3f}".rstrip("0").rstrip(".")
+    return text if text not in ("", "+", "-") else "0"
 
 
 def _line(side: str, item: Item) -> str:
@@ -169,10 +219,10 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     lines: list[str] = []
     if first is None:
         total = sum(s.equal for s in result.ports.values())
-        within = "in content" if tolerance_ns >= 1 << 62 else f"within {tolerance_ns / 1000:g} us"
+        within = "in content" if tolerance_ns >= 1 << 62 else f"within {_us(tolerance_ns)} us"
         worst = max((s.max_dt_ns for s in result.ports.values()), default=0)
         lines.append(
-            f"equal: {total} items on {len(result.ports)} ports {within} (largest time difference {worst / 1000:g} us)"
+            f"equal: {total} items on {len(result.ports)} ports {within} (largest time difference {_us(worst)} us)"
         )
         return lines
     anchor = first.a or first.b
@@ -190,9 +240,7 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     if first.b is not None:
         lines.append(_line("+", first.b))
     if first.what == "time" and first.a is not None and first.b is not None:
-        lines.append(
-            f"  time differs by {(first.b.t_ns - first.a.t_ns) / 1000:+g} us (tolerance {tolerance_ns / 1000:g} us)"
-        )
+        lines.append(f"  time differs by {_us(first.b.t_ns - first.a.t_ns, '+')} us (tolerance {_us(tolerance_ns)} us)")
     lines.append(f"('-' {name_a}, '+' {name_b})")
     lines.append(
         f"{'port':<10} {'A':>6} {'B':>6} {'equal':>6} {'changed':>8} {'missing':>8} {'extra':>6} {'late':>6}"
@@ -201,7 +249,7 @@ def report(result: DiffResult, name_a: str, name_b: str, tolerance_ns: int, cont
     for port, s in result.ports.items():
         lines.append(
             f"{port:<10} {s.a:>6} {s.b:>6} {s.equal:>6} {s.changed:>8} {s.missing:>8} {s.extra:>6} {s.late:>6}  "
-            f"{s.max_dt_ns / 1000:g}"
+            f"{_us(s.max_dt_ns)}"
         )
     lines.append(f"{len(result.divergences)} differences")
     return lines

@@ -59,10 +59,11 @@ NS_PER_S = 1_000_000_000
 
 def heading180(deg: float, ndigits: int | None = None) -> float:
     """A heading in (-180, 180] (report.json's convention: 180, never -180); with ``ndigits``
-    rounded first and after, so the rounding never lands on -180 nor leaves float residue."""
+    rounded first and after, so the rounding never lands on -180 nor leaves float residue. A zero
+    is +0.0 (``+ 0.0``: the negation makes it -0.0, which JSON writes as a negative angle)."""
     if ndigits is None:
-        return -((-float(deg) + 180.0) % 360.0 - 180.0)
-    return round(heading180(round(float(deg), ndigits)), ndigits)
+        return -((-float(deg) + 180.0) % 360.0 - 180.0) + 0.0
+    return round(heading180(round(float(deg), ndigits)), ndigits) + 0.0
 
 
 def world_to_map(start: Sequence[float], x, y):
@@ -428,7 +429,8 @@ def figure_title(report: dict[str, Any], methods: Sequence[str]) -> str:
     status = "" if report.get("status", "complete") == "complete" else f" ({report['status']})"
     return (
         f"{report.get('scenario', '?')}: {' and '.join(methods)} map{'s' if len(methods) > 1 else ''}, "
-        f"seed {report.get('seed', '?')}, {report.get('stops', 0)} stops{status}, cell {report.get('cell_cm', 0):g} cm"
+        f"seed {report.get('seed', '?')}, {_count(report.get('stops', 0), 'stop')}{status}, "
+        f"cell {report.get('cell_cm', 0):g} cm"
     )
 
 
@@ -494,3 +496,8 @@ def write_outputs(
     _atomic(outdir / "report.json", lambda tmp: tmp.write_text(json.dumps(report, indent=2) + "\n"))
     written.append("report.json")
     return written
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 stop``, ``3 stops``: a count with its noun."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"

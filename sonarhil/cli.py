@@ -23,6 +23,7 @@ SUBCOMMANDS = {
     "golden": "golden",
     "trace": "trace",
     "selftest": "selftest_cmd",
+    "fuzz": "fuzz",
 }
 
 DESCRIPTION = """\
@@ -37,11 +38,13 @@ examples:
   sonarhil run                                  map the embedded arena into out/arena-grid/
   sonarhil serve --bench bench.toml             serve the devices until Ctrl-C
   sonarhil exec -- i2cdetect -y {i2c_bus}       run one program against the devices
-  sonarhil check out/arena-grid/trace.jsonl            check a recorded trace
+  sonarhil conform -- ./driver {srf02_tty}      run a program and judge it: every rule
+  sonarhil check out/arena-grid/trace.jsonl     check a recorded trace
   sonarhil COMMAND --help                       what a command does, its options and defaults
 
-exit status: 0 done; 1 findings (check, golden); 2 a usage error or a refused input
-(a bad option, file or trace); exec exits with the program's own status.
+exit status: 0 done; 1 findings or a failed check (check, conform, golden, selftest);
+2 a usage error or a refused input (a bad option, file or trace); 130 an interrupted run;
+exec exits with the program's own status.
 Set SONARHIL_DEBUG=1 to see the traceback behind an error."""
 
 
@@ -78,6 +81,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # the reader went away (``sonarhil ... | head``): stop quietly, as a shell tool does;
+        # stdout goes to /dev/null so the interpreter's final flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, the shell's status for a writer whose reader closed
     except (ValueError, OSError) as exc:
         if _debug():
             traceback.print_exc()

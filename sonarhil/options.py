@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import typing
+from pathlib import Path
 
 import msgspec
 
@@ -93,16 +95,21 @@ The bench file (--bench FILE) is a TOML file; every key is optional:
                              "ack" and read 0xFF
   busy = "fixed"             ranging time: the "fixed" 65 ms window (as the part does) or "echo"
                              (ends with the echo)
+  busy_ms = 65.0             every ranging exactly this long, 0.001..70 ms (default: none, busy
+                             decides; selftest --write-bench writes what a part did)
+  version = 6                the software version get version and register 0 report, 1..254
   [devices]                  cmps03, tic, adns3080 = true or false (default: all true)
   [i2c]
   path = "/dev/i2c-1"        the emulated i2c-dev node (its N is {{i2c_bus}})
   bus_hz = 100000            I2C bus speed, 1000..5000000 Hz: the wire time of each transaction
   [spi]
   path = "/dev/spidev0.0"    the emulated spidev node of the ADNS-3080
-  [faults.<target>]          inject faults on a serial endpoint (srf02, tic) or an I2C device
-                             (cmps03, srf02@0xe0, ...): seed, probabilities drop, corrupt,
-                             duplicate, delay (serial) or nak, busy, corrupt (I2C), delay_ms,
-                             busy_ms and a schedule (docs/faults.md)
+  [faults.<target>]          inject faults on a serial endpoint (srf02, tic), an I2C device
+                             (cmps03, srf02@0xe0, ...) or the SPI adns3080: seed, probabilities
+                             drop, corrupt, duplicate, delay, truncate, noise, reopen, reset
+                             (serial); nak, busy, corrupt, drop, duplicate, truncate, reset
+                             (I2C); busy, corrupt, drop, duplicate, truncate, reset (SPI);
+                             delay_ms, busy_ms, reopen_ms and a schedule (docs/faults.md)
 A wrong key, type or value is refused before anything starts, with the file, line and key."""
 
 
@@ -129,3 +136,19 @@ def add_rig_options(parser: argparse.ArgumentParser) -> None:
         help=f"distance of the fixed sonar target in cm, {num(TARGET_MIN_CM)}..{num(TARGET_MAX_CM)} "
         "(default: the bench file's target_cm, else 100)",
     )
+
+
+def check_report_path(option: str, path: str | None) -> None:
+    """A file a command writes when its run is over (conform's reports, selftest's bench), checked
+    before the run (a program or a hardware session may take minutes):
+    a ValueError naming the option when it is a directory or its directory does not exist."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{option} {path}: is a directory, not a file")
+    parent = p.parent
+    if not parent.is_dir():
+        raise ValueError(f"{option} {path}: no such directory {str(parent)!r}")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {path}: the directory {str(parent)!r} is not writable")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import re
-import sys
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -91,6 +90,8 @@ def _add_show(verbs: argparse._SubParsersAction) -> None:
 
 
 def show(args: argparse.Namespace) -> int:
+    if args.t_from is not None and args.t_to is not None and args.t_from > args.t_to:
+        raise ValueError(f"--from {args.t_from / 1e6:g} ms is after --to {args.t_to / 1e6:g} ms: nothing to show")
     describer = Describer()
     shown = total = 0
     with open_trace(args.trace) as stream:
@@ -155,12 +156,16 @@ def _add_diff(verbs: argparse._SubParsersAction) -> None:
     p.set_defaults(verb=diff)
 
 
-def _read_all(path: str, **kw: object) -> dict[str, list[Item]]:
+def _read_all(path: str, torn: list[str], **kw: object) -> dict[str, list[Item]]:
+    """``path``'s items; ``torn`` gets ``path`` if its last line was cut short (a killed run)."""
     with open_trace(path) as stream:
         try:
-            return items_by_port(stream, **kw)  # type: ignore[arg-type]
+            items = items_by_port(stream, **kw)  # type: ignore[arg-type]
         except TraceFormatError as exc:
             raise ValueError(f"{path}: {exc}") from None
+        if stream.torn_tail:
+            torn.append(path)
+        return items
 
 
 def diff(args: argparse.Namespace) -> int:
@@ -168,11 +173,18 @@ def diff(args: argparse.Namespace) -> int:
         raise ValueError("--tolerance-us must be >= 0")
     kinds = [x.split("=", 1)[1] for x in args.ignore if x.startswith("kind=")]
     fields = [x for x in args.ignore if not x.startswith("kind=")]
-    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port, "bus_only": args.bus_only}
-    a, b = _read_all(args.a, **kw), _read_all(args.b, **kw)
+    seen: set[str] = set()
+    kw = {"ignore_fields": fields, "ignore_kinds": kinds, "ports": args.port, "bus_only": args.bus_only, "seen": seen}
+    torn: list[str] = []
+    a, b = _read_all(args.a, torn, **kw), _read_all(args.b, torn, **kw)
+    unknown = sorted(set(args.port or ()) - seen)
+    if unknown:  # a misspelt port would compare nothing and pass as "equal"
+        raise ValueError(f"--port {', '.join(unknown)}: in neither trace (ports: {', '.join(sorted(seen)) or 'none'})")
     tolerance_ns = args.tolerance_us * 1000
     result = diff_items(a, b, tolerance_ns)
     print("\n".join(report(result, args.a, args.b, tolerance_ns)))
+    for path in torn:  # as show says it: what follows the cut is not compared
+        print(f"note: {path}: the last line was cut short (compared up to it)")
     return 0 if result.equal else 1
 
 
@@ -290,6 +302,19 @@ def _add_import(verbs: argparse._SubParsersAction) -> None:
 
 
 def import_(args: argparse.Namespace) -> int:
+    """`_import`, with the capture's name on what went wrong with it."""
+    from conformance.trace_import import ImportError_
+
+    try:
+        return _import(args)
+    except ImportError_ as exc:
+        why = str(exc)
+        if "unknown input module 'srzip'" in why:  # sigrok-cli's words when a .sr will not open
+            why = "not a sigrok session sigrok-cli can open (a damaged or cut .sr file)"
+        raise ValueError(f"{args.capture}: {why}") from None
+
+
+def _import(args: argparse.Namespace) -> int:
     from conformance import trace_import as ti
 
     fmt = args.format or {".vcd": "vcd", ".sr": "sr"}.get(Path(args.capture).suffix.lower(), "sigrok-annotations")
@@ -356,8 +381,4 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        return int(args.verb(args))
-    except BrokenPipeError:  # `sonarhil trace show big.jsonl | head`
-        sys.stderr.close()
-        return 0
+    return int(args.verb(args))  # `| head`: sonarhil.cli ends a closed pipe quietly (141)

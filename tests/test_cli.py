@@ -102,6 +102,17 @@ def test_top_level_help_lists_run_first_and_reads_like_a_manual(capsys):
     assert "``" not in text and "a module" not in text and "add_parser" not in text
 
 
+def test_top_level_help_says_which_commands_exit_1_and_aligns_its_examples(capsys):
+    """Found in review: the exit-status line named only check and golden for status 1 (conform
+    and selftest exit 1 too) and one example's description stood off its column."""
+    text = help_text(capsys)
+    flat = " ".join(text.split())
+    assert "(check, conform, golden, selftest)" in flat and "130 an interrupted run" in flat
+    block = text.split("examples:", 1)[1].split("\n\n", 1)[0]
+    columns = {len(m.group(1)) for m in re.finditer(r"^(  sonarhil .*?\s{2,})\S", block, re.M)}
+    assert len(columns) == 1, block
+
+
 @pytest.mark.parametrize("command", COMMANDS)
 def test_every_command_help_has_examples_and_no_markup(capsys, command):
     text = help_text(capsys, command)
@@ -133,6 +144,7 @@ def test_serve_and_exec_help_show_defaults_and_describe_the_bench_file(capsys, c
     assert "(default: the bench file's target_cm, else 100)" in flat
     assert "(default: no trace)" in flat
     for key in ("seed =", "target_cm =", "timeout_ms =", "[srf02]", "mode =", "addresses =", "i2c_busy =", "busy =",
+                "busy_ms =", "version =",  # found in review: selftest --write-bench writes them
                 "[devices]", "[i2c]", "path =", "bus_hz =", "[spi]", "[faults.<target>]"):  # fmt: skip
         assert key in text, key
 
@@ -410,3 +422,21 @@ def test_an_unexpected_exception_from_the_console_script_has_no_traceback(tmp_pa
     assert (
         out.stderr == "sonarhil check: error: KeyError: 'rules' (unexpected; set SONARHIL_DEBUG=1 for the traceback)\n"
     )
+
+
+def test_a_reader_that_closes_the_pipe_ends_the_command_quietly_with_141(tmp_path):
+    """``sonarhil trace show T | head -1``: the writer stops as shell tools do (128 + SIGPIPE),
+    without a Broken pipe error line. The listing of paper-fig3's tour (about 0.9 MB; one stop's
+    is 63 kB) is far beyond a pipe's 64 KiB buffer, so the writer meets the closed pipe."""
+    out = tmp_path / "run"
+    assert cli.main(["run", "paper-fig3", "--no-calibrate", "--no-progress", "--out", str(out)]) == 0
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sonarhil", "trace", "show", str(out / "trace.jsonl")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.readline()
+    proc.stdout.close()
+    assert proc.wait(timeout=60) == 141
+    assert proc.stderr.read() == b""

@@ -29,7 +29,7 @@ def hits(b: TraceBuilder, rule: str, header: dict | None = None) -> list[int]:
 def defined_facts() -> set[str]:
     ids = set()
     for page in (ROOT / "docs" / "devices").glob("*.md"):
-        ids |= set(re.findall(r"^\| ((?:SRF02|TIC|CMPS03|ADNS|UART)-[A-Z0-9]+-\d+) \|", page.read_text(), re.M))
+        ids |= set(re.findall(r"^\| ((?:SRF02|TIC|CMPS03|ADNS|UART|STEP)-[A-Z0-9]+-\d+) \|", page.read_text(), re.M))
     return ids
 
 
@@ -94,6 +94,40 @@ def test_a_target_needs_exit_safe_start_and_again_after_the_timeout_ran_out():
     assert hits(deenergized, "tic-safe-start") == [1 * MS]
 
 
+def test_a_target_after_a_timeout_lapse_names_the_lapse_even_when_polls_came_in_it():
+    # TIC-ERR-3: the command timeout's soft error sets the safe-start violation again; the host
+    # did exit safe start once, so "never exited" would send its author the wrong way (TIC-DEC-1:
+    # the get-variable polls in the lapse are no keep-alives)
+    b = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", "85").host(2 * MS, "tic", tic32(0xE0, 800))
+    b.host(500 * MS, "tic", "a12204").host(1500 * MS, "tic", "a12204").host(1600 * MS, "tic", tic32(0xE0, 0))
+    (f,) = check_trace(b.events, ["tic-safe-start"])
+    assert f.t_ns == 1600 * MS and "timeout ran out at 1002.000 ms" in f.message, f.message
+    never = TraceBuilder().host(0, "tic", "85").host(1 * MS, "tic", tic32(0xE0, 10))
+    (g,) = check_trace(never.events, ["tic-safe-start"])
+    assert "never exited" in g.message
+
+
+def test_a_spin_stopped_with_velocity_0_decelerates_before_the_ping():
+    # TIC-DEC-4 / TIC-CMD-2 with the power-up values (TIC-DEC-7): 200 steps/s reached after
+    # 0.5 s at 400 steps/s^2; "set target velocity 0" slows at the same rate: 500 ms to a stop
+    def spin_then_ping(ping_after_ms: float, *reads: tuple[float, int]) -> list[int]:
+        b = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", tic32(0xE3, 2_000_000))
+        for t in (300, 600, 900):
+            b.host(t * MS, "tic", "8c")
+        b.host(1000 * MS, "tic", tic32(0xE3, 0))
+        for t_ms, velocity in reads:
+            b.host(int(t_ms * MS), "tic", "a12604").dev(
+                int(t_ms * MS) + 2 * MS, "tic", velocity.to_bytes(4, "little", signed=True).hex(), "tic"
+            )
+        b.host(1000 * MS + int(ping_after_ms * MS), "srf02", "0051")
+        return hits(b, "tic-still-while-ranging")
+
+    assert spin_then_ping(499.9) == [int(1499.9 * MS)]
+    assert spin_then_ping(500) == []
+    assert spin_then_ping(120, (1100, 0)) == []  # the host read current velocity 0: stopped
+    assert spin_then_ping(120, (1100, 4000)) == [1120 * MS]  # still turning
+
+
 def test_the_command_timeout_while_the_motor_holds():
     # TIC-SET-2: 1000 ms; TIC-DEC-1: get variable (A1) is no keep-alive
     for gap, found in ((999 * MS, []), (1000 * MS, [1 * MS + 1000 * MS])):
@@ -102,6 +136,17 @@ def test_the_command_timeout_while_the_motor_holds():
         assert hits(b, "tic-command-timeout") == found, gap
     idle = TraceBuilder().host(0, "tic", "83").host(5000 * MS, "tic", "83")  # no target: nothing to hold
     assert hits(idle, "tic-command-timeout") == []
+    # one finding per lapse: the get-variable polls after it (no keep-alives) are the same lapse
+    polls = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", tic32(0xE0, 0))
+    for t in (1001, 1100, 1200, 1300):
+        polls.host(t * MS, "tic", "a12204")
+    polls.host(1400 * MS, "tic", "8c").host(2400 * MS, "tic", "a12204").host(2500 * MS, "tic", "a12204")
+    assert hits(polls, "tic-command-timeout") == [1001 * MS, 2400 * MS]
+    # a host that sets a move and exits: the move's end, not the host's, is the horizon
+    # (TIC-DEC-7 power-up speed 2,000,000 and accel 40,000: 1600 microsteps take 8.5 s, 50 take 0.5 s)
+    for steps, found in ((1600, [1 * MS + 1000 * MS]), (50, [])):
+        b = TraceBuilder().host(0, "tic", "83").host(1 * MS, "tic", "85").host(1 * MS, "tic", tic32(0xE0, steps))
+        assert hits(b, "tic-command-timeout") == found, steps
 
 
 def move(ping_after_ns: int, *, read_at: int | None = None, read_pos: int = 100) -> TraceBuilder:
@@ -231,6 +276,49 @@ def test_tsrad_and_tsww_at_their_boundaries():
         assert len(hits(b, "adns-timing")) == n, gap
 
 
+def test_a_motion_byte_clocked_before_tsrad_is_no_evidence_of_an_overflow():
+    # ADNS-TIME-1 / ADNS-DEC-1: data clocked before tSRAD (75 us for Motion) is whatever MISO
+    # held (here a stale Product_ID 0x17, OVF bit set): adns-timing's finding, not an overflow
+    # (ADNS-MOT-1); at the boundary the byte is Motion's and its OVF is found
+    for gap, n in ((75 * US - 500 - 1, 0), (75 * US - 500, 1)):
+        b = TraceBuilder().spi(1 * MS, "02").spi(1 * MS + 8 * US + gap, "00", "17")
+        assert len(hits(b, "adns-no-overflow")) == n, gap
+    assert hits(TraceBuilder().spi(1 * MS, "0200", "0017"), "adns-no-overflow") == []  # one transfer
+    assert (
+        len(
+            hits(
+                TraceBuilder()
+                .spi(1 * MS, "8a10")
+                .spi(1 * MS + 16 * US + 50 * US, "02")
+                .spi(1 * MS + 200 * US, "00", "90"),
+                "adns-no-overflow",
+            )
+        )
+        == 1
+    )  # after a write, tSWR kept: a real OVF
+
+
+def test_an_overflow_after_one_stall_of_a_fast_enough_loop_is_a_warning():
+    # ADNS-MOT-4: an overflow loses counts either way; ADNS-DRV-1: 127 counts at 0.5 m/s and
+    # 400 cpi is 16.13 ms. A loop polling every 5 ms that stalls once (2 x its median or more)
+    # is a warning with the gap in evidence; a loop slower than 16.13 ms stays an error
+    def loop(period_ms: float, n: int, stall_ms: float) -> TraceBuilder:
+        b, t = TraceBuilder(), 1 * MS
+        for i in range(n):
+            t += int((stall_ms if i == n - 1 else period_ms) * MS)
+            b.spi(t, "02").spi(t + 100 * US, "00", "90" if i == n - 1 else "00")
+        return b
+
+    def severities(b: TraceBuilder) -> list[str]:
+        return [f.severity for f in check_trace(b.events, ["adns-no-overflow"])]
+
+    assert severities(loop(5, 20, 9.99)) == ["error"]
+    (f,) = check_trace(loop(5, 20, 10).events, ["adns-no-overflow"])
+    assert f.severity == "warning" and f.evidence["gap_ns"] == 10 * MS and f.evidence["interval_ns"] == 5 * MS
+    assert severities(loop(16.2, 20, 40)) == ["error"]  # the loop itself is too slow
+    assert severities(loop(16.1, 20, 40)) == ["warning"]
+
+
 def test_spi_mode_3_and_at_most_2_mhz():
     # ADNS-SPI-1
     assert hits(TraceBuilder().spi(1 * MS, "8a10", speed_hz=2_000_000), "adns-spi-mode") == []
@@ -257,6 +345,24 @@ def test_device_ignores_are_findings_except_the_busy_nak_a_poll_expects():
     b.note(2 * MS, "i2c", "ignored", device="srf02@0xe0", why="address NAK while ranging")
     (f,) = check_trace(b.events, ["device-ignored"])
     assert f.t_ns == 1 * MS and f.severity == "warning"
+
+
+def test_a_busy_ranger_dropping_another_rangers_frame_is_no_finding():
+    # SRF02-SER-2 / SRF02-SER-3: every ranger hears every frame on the bus and takes only its
+    # own; ranger 0, busy (SRF02-DEC-5), drops ranger 1's "01 51" and loses nothing by it
+    def bus(frames: str) -> TraceBuilder:
+        b = TraceBuilder().host(1 * MS, "srf02", frames, line="9600 8N2")
+        why = "bytes while ranging"
+        return b.note(4 * MS, "srf02", "ignored", device="srf02@0", why=why, data=frames[4:], busy_until_ns=66 * MS)
+
+    assert grep_rules(bus("00510151")) == set()
+    assert grep_rules(bus("0051005e")) == {"device-ignored", "srf02-serial-wait"}  # its own frame: lost
+    assert grep_rules(bus("00510151005e")) == {"device-ignored", "srf02-serial-wait"}  # one of them its own
+    assert grep_rules(bus("00510151").host(70 * MS, "srf02", "005e")) == set()  # after its ranging
+
+
+def grep_rules(b: TraceBuilder) -> set[str]:
+    return {f.rule for f in check_trace(b.events, ["device-ignored", "srf02-serial-wait", "srf02-busy-command"])}
 
 
 def test_injected_faults_are_information():

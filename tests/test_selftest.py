@@ -92,7 +92,8 @@ def test_the_bench_text_says_what_the_part_did_and_serve_accepts_it():
         bench_text({}, {"cmps03/registers": Outcome("pass", "")}, "test")
 
 
-def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_path):
+def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_path, monkeypatch):
+    monkeypatch.delenv("COLUMNS", raising=False)  # pytest-xdist workers get COLUMNS=80: cells would wrap
     assert main(["selftest", "--device", "cmps03"]) == 0
     out = capsys.readouterr().out
     assert "byte and word agree" in out and "emulator: 4 pass, 0 fail, 0 not run" in out
@@ -109,8 +110,12 @@ def test_the_command_prints_a_table_and_json_and_exits_1_on_a_fail(capsys, tmp_p
     ("argv", "message"),
     [
         (["--write-bench", "x.toml"], "--write-bench needs a hardware run"),
+        # found in review: nothing ran, an empty table, exit 0 (a silent pass)
+        (["--no-emulator"], "--no-emulator needs a hardware run"),
+        (["--no-emulator", "--json"], "--no-emulator needs a hardware run"),
+        (["--i2c-bus", "1000", "--write-bench", "/nonexistent/b.toml"], "--write-bench /nonexistent/b.toml: no such"),
         (["--spi", "/dev/spi"], "--spi must be /dev/spidevB.C"),
-        (["--target-cm", "0"], "--target-cm must be a distance"),
+        (["--target-cm", "0"], "--target-cm must be a distance above 0 and at most 1000 cm, got 0"),
         (["--i2c-bus", "-1"], "--i2c-bus must be 0..1023"),
         (["--port", "/nonexistent/ttyUSB9"], "--port /nonexistent/ttyUSB9: cannot open:"),
         (["--i2c-bus", "1000"], "--i2c-bus 1000: cannot open: No such file or directory"),
@@ -134,3 +139,17 @@ def test_the_terminal_prompt_says_the_set_up_and_takes_enter_as_yes(monkeypatch,
     monkeypatch.setattr("builtins.input", fake_input)
     assert targets.ask("turn the compass") is confirmed
     assert "set-up needed: turn the compass" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("device", ["adns3080", "cmps03", "tic"])
+def test_a_device_the_bench_leaves_out_is_not_run_on_the_emulators_not_failed(device):
+    """Found in review: --write-bench writes `[devices] adns3080 = false` for a device whose checks
+    did not run (no --spi, or no spidev module), and `selftest --bench` that file then failed the
+    four ADNS-3080 checks ("ValueError: no SPI device 'adns3080' on this rig"), exit 1. A device
+    the bench does not have has nothing to check: its checks are "not run" and say why."""
+    outcomes = run_checks(EmulatorTarget({"devices": {device: False}}), all_checks())
+    mine = {k: o for k, o in outcomes.items() if k.split("/")[0] == device}
+    assert mine and all(o.status == "not run" for o in mine.values()), mine
+    assert all(f"[devices] {device} = false" in o.detail for o in mine.values())
+    others = {k: o.status for k, o in outcomes.items() if k.split("/")[0] != device}
+    assert set(others.values()) == {"pass"}, others

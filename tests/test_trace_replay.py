@@ -15,6 +15,7 @@ import pytest
 from emulators.buses.i2c import I2CMsg, I2CNak
 from emulators.devices.replay import Recording, ReplayI2CBus, ReplaySerial, ReplayState
 from protocol.trace import dumps, read_trace
+from sonarhil import cli
 
 HERE = Path(__file__).resolve().parent
 PROGRAM = [sys.executable, str(HERE / "replay_program.py"), "{srf02_tty}", "{i2c_bus}"]
@@ -126,3 +127,30 @@ def test_an_unreadable_recording_is_exit_2(tmp_path):
     bad.write_text(dumps({"format": "other"}) + "\n")
     proc = sonarhil("trace", "replay", str(bad), "--", "true")
     assert proc.returncode == 2 and "not a sonarhil-trace header" in proc.stderr
+
+
+def test_a_tty_placeholder_for_a_port_the_recording_lacks_is_exit_2(capsys):
+    """{srf02_tty} against a recording with no SRF02 serial traffic became '' and the program
+    died on an empty path with its own traceback (exit 1, "stopped early"); now a one-line
+    error before anything starts."""
+    i2c_only = str(HERE.parent / "traces" / "srf02-i2c.jsonl")
+    assert cli.main(["trace", "replay", i2c_only, "--", "true", "--port={srf02_tty}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "{srf02_tty}: the recording has no serial traffic on port srf02 to serve" in err
+    assert err.endswith("(its serial ports: none)")
+    assert len(err.splitlines()) == 1
+
+
+def test_against_emulator_feeds_the_requests_in_time_order_not_file_order(recorded, tmp_path, capsys):
+    """A recorder writes each port in time order, not across ports (a run's trace has the Tic's
+    first 21 ms before the ADNS-3080's transfers at 0 ms). Fed in file order, the SRF02's
+    requests written after the other ports' all came at the clock those had reached: its
+    get-range the same instant as its ranging command, unanswered, and the replay failed."""
+    path, _ = recorded
+    head, *rest = path.read_text().splitlines()
+    events = [json.loads(x) for x in rest]
+    moved = [e for e in events if e["port"] != "srf02"] + [e for e in events if e["port"] == "srf02"]
+    reordered = tmp_path / "reordered.jsonl"
+    reordered.write_text("\n".join([head, *map(dumps, moved)]) + "\n")
+    assert cli.main(["trace", "replay", str(reordered), "--against-emulator"]) == 0
+    assert capsys.readouterr().out.startswith("equal:")

@@ -165,3 +165,69 @@ def test_cli_show_unreadable_is_exit_2(tmp_path, capsys):
     bad.write_text('{"format":"other"}\n')
     assert cli.main(["trace", "show", str(bad)]) == 2
     assert "not a sonarhil-trace header" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["show", "{}"],
+        ["diff", str(TRACES / "srf02-serial.jsonl"), "{}"],
+        ["vcd", "{}", "{}.vcd"],
+        ["replay", "{}", "--", "true"],
+        ["replay", "{}", "--against-emulator"],
+    ],
+    ids=["show", "diff", "vcd", "replay", "against-emulator"],
+)
+def test_a_non_ascii_trace_is_one_line_naming_the_file_once(tmp_path, capsys, argv):
+    """The path was written twice ("x.jsonl: x.jsonl: not an ASCII ...") and, from
+    --against-emulator, Python's codec message besides."""
+    head, *rest = (TRACES / "srf02-serial.jsonl").read_bytes().splitlines(keepends=True)
+    bad = tmp_path / "x.jsonl"
+    bad.write_bytes(b"".join([head, *rest[:4], '{"t_ns":9,"port":"sé","kind":"x"}\n'.encode()]))
+    assert cli.main(["trace", *[a.replace("{}", str(bad)) for a in argv]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"error: {bad}: not an ASCII JSON Lines trace (" in err  # (the whole-file reader words the byte its way)
+    assert err.count(str(bad)) == 1 and len(err.splitlines()) == 1
+
+
+def test_a_break_shows_its_length_and_truth_floats_are_rounded():
+    """`line state (break)` did not say how long; a world's distances read 92.00000000000001."""
+    d = Describer()
+    brk = {"t_ns": 0, "port": "srf02", "kind": "line", "why": "break", "duration_ns": 5_000_000}
+    assert d.describe(brk) == "line state (break 5.000 ms)"
+    brk.update(baud=9600, bits=8, parity="N", stop=2)
+    assert d.describe(brk) == "line 9600 8N2 (break 5.000 ms)"
+    truth = {"t_ns": 0, "port": "srf02", "kind": "truth", "true_cm": 92.00000000000001, "pose": [60.0, 0.1 + 0.2, 90]}
+    assert d.describe(truth) == "truth: true_cm 92.0, pose [60.0, 0.3, 90]"
+
+
+def test_from_after_to_is_bad_input_not_an_empty_listing(capsys):
+    """--from 10ms --to 5ms (swapped bounds) printed '0 of 26 events shown', exit 0."""
+    path = str(TRACES / "srf02-serial.jsonl")
+    assert cli.main(["trace", "show", path, "--from", "10ms", "--to", "5ms"]) == 2
+    assert capsys.readouterr().err.strip().endswith("--from 10 ms is after --to 5 ms: nothing to show")
+    assert cli.main(["trace", "show", path, "--from", "5.416668ms", "--to", "5.416668ms"]) == 0  # one instant: fine
+    assert "# 1 of 26 events shown" in capsys.readouterr().out
+
+
+def test_a_read_in_its_own_transaction_continues_from_the_register_pointer():
+    """CMPS03-I2C-1 / SRF02-I2C-1: 24xx-style, a write sets the register pointer and a read
+    continues from it. A driver that writes the register in one transaction and reads in the
+    next was decoded as reading from register 0 ("revision 31, bearing byte 1" for the bytes
+    of registers 1..3); with no pointer written in the trace, nothing is guessed."""
+    d = Describer()
+
+    def i2c(addr: int, *msgs: tuple[str, str]) -> dict:
+        ms = [{"addr": addr, "op": op, "data": data} for op, data in msgs]
+        return {"t_ns": 0, "port": "i2c", "kind": "i2c", "addr": addr, "msgs": ms, "ack": True}
+
+    unknown = "CMPS03 0x60: read at the register pointer (none written in this trace): 0e"
+    assert d.describe(i2c(0x60, ("r", "0e"))) == unknown
+    assert d.describe(i2c(0x60, ("w", "01"))) == "CMPS03 0x60: write 01"
+    assert d.describe(i2c(0x60, ("r", "1f01ae"))) == (
+        "CMPS03 0x60: read reg 1..3: bearing byte 31 (43.6 deg), bearing word 2..3 -> 430 (43.0 deg)"
+    )
+    assert d.describe(i2c(0x60, ("r", "0000"))).startswith("CMPS03 0x60: read reg 4..5:")  # moved on by 3
+    assert d.describe(i2c(0x70, ("w", "02"), ("r", "0057"))) == "SRF02 0x70: read reg 2: range -> 87"
+    assert d.describe(i2c(0x70, ("r", "0016"))) == "SRF02 0x70: read reg 4: minimum -> 22"  # per address
+    assert d.describe(i2c(0x60, ("r", "00"))).startswith("CMPS03 0x60: read reg 6")
