@@ -85,3 +85,37 @@ def test_buggy_firmware_is_caught_by_its_rule(images, tmp_path, variant, rule, u
     _, events, _ = _run(images / f"sonar_{variant}.ihx", until_ns, tmp_path, variant)
     found = {f.rule for f in check_trace(events)}
     assert rule in found, found
+
+
+def test_the_base_station_gets_the_report_only_after_the_firmware_sent_it(images, tmp_path):
+    """s51 runs ahead of the clock: the link device hands each byte to the TCP client when
+    the clock reaches its stop bit, so the next sweep's 'S' (written as soon as the report
+    was read) is on RXD after the report's last byte, and never collides with the SRF02."""
+    trace = tmp_path / "two.jsonl"
+    with FirmwareSession(images / "sonar.ihx", load_scenario("paper-fig3"), trace_path=trace) as s:
+        s.boot()
+        s.sweep()
+        s.sweep()
+        events = list(s.trace.events or [])
+    report = [e["t_ns"] for e in events if e["port"] == "link" and e["kind"] == "serial"]
+    cmds = [e["t_ns"] for e in events if e["kind"] == "serial" and e.get("src") == "link"]
+    assert len(report) == 1 + 2 * 29 and len(cmds) == 2  # 'B', two reports; two 'S'
+    assert report[29] < cmds[1] < report[30]  # the first report's checksum, the second's 'R'
+    assert not [e for e in events if e["kind"] == "collision"]
+
+
+def test_conform_firmware_reference_is_clean_and_a_buggy_variant_fails(images, tmp_path, capsys):
+    """`sonarhil conform --firmware FILE.ihx`: the reference firmware in paper-fig3 passes every
+    rule (exit 0, --json summary, --junit with no failure); the phase-order variant fails on
+    stepper-phase-sequence (STEP-DEC-1), exit 1; a CMD with --firmware is refused (exit 2)."""
+    js, xml = tmp_path / "ref.jsonl", tmp_path / "ref.xml"
+    assert cli.main(["conform", "--firmware", str(images / "sonar.ihx"), "--json", str(js), "--junit", str(xml)]) == 0
+    summary = json.loads(js.read_text().splitlines()[-1])["summary"]
+    assert summary["findings"] == 0 and summary["events"] > 1000 and summary["program"]["status"] == 0
+    assert 'failures="0"' in xml.read_text()
+    bad = tmp_path / "bad.jsonl"
+    assert cli.main(["conform", "--firmware", str(images / "sonar_phase_order.ihx"), "--json", str(bad)]) == 1
+    rules = {json.loads(line).get("rule") for line in bad.read_text().splitlines()}
+    assert "stepper-phase-sequence" in rules
+    assert "FAIL" in capsys.readouterr().out
+    assert cli.main(["conform", "--firmware", str(images / "sonar.ihx"), "--", "true"]) == 2
