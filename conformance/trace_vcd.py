@@ -12,9 +12,20 @@ Signals are ``<port>_<signal>`` with every non-alphanumeric character replaced b
   from the receiver (a read's last byte NAKed by the master), repeated START between messages,
   STOP; a message with ``nak`` is its address NAKed, then STOP.
 - SPI port P: ``P_sck``, ``P_mosi``, ``P_miso``, ``P_cs`` in the recorded ``mode`` (CPOL: idle
-  clock level; CPHA: data changes on the leading (0: before) edge), MSB first, at the recorded
-  ``speed_hz`` (or ``--spi-mhz``), bytes ``byte_ns`` apart, ``delay_us`` before CS is released;
-  CS active low (``cs`` 1: active high; null: CS not driven).
+  clock level; CPHA: 0 samples on a bit's leading edge (the edge out of idle), 1 on its trailing
+  edge), MSB first, at the recorded ``speed_hz`` (or ``--spi-mhz``), bytes ``byte_ns`` apart,
+  ``delay_us`` before CS is released; CS active low (``cs`` 1: active high; null: CS not driven).
+  **Data timing**: MOSI and MISO never change at an SCK edge. They change a skew of a quarter of
+  the SCK half-period (``half // 4``, at least 1 ns; 125 ns at 1 MHz) after a leading edge: in
+  CPHA 1 the bit's own (the launching edge; setup 3/4, hold 5/4 half-period around the trailing
+  sampling edge); in CPHA 0 the previous bit's (hold 1/4 half-period after that bit's sampling
+  edge, setup 7/4 or more before its own), the transfer's first bit half a period before the
+  first edge. A CPHA 0 device on a real bus usually launches on the trailing edge instead; drawn
+  that way, the data would be just as stable at the trailing edge and the VCD would decode the
+  same in CPHA 1, so the change is drawn inside the active clock half, still within setup and
+  hold. So each bit's two edges see different data, and a decoder in the wrong CPHA reads other
+  bytes (tests/test_trace_vcd.py checks all four modes with sigrok-cli). The SCK period is at
+  least 4 ns (faster recorded speeds are drawn at 250 MHz) so the skew stays inside a half.
 - gpio port P: ``P_level``.
 
 Times are the trace's ``t_ns`` plus a lead-in of ``LEAD_NS`` (10 us, so every line is seen idle
@@ -216,7 +227,7 @@ class _Drawer:
         mode = int(ev.get("mode", 0))
         cpol, cpha = mode >> 1, mode & 1
         hz = self.o.spi_mhz * 1e6 if self.o.spi_mhz else (ev.get("speed_hz") or 1_000_000)
-        period = max(2, round(1e9 / hz))
+        period = max(4, round(1e9 / hz))  # half >= 2: the data skew stays off the edges
         half = period // 2
         edge_gap = max(period // 16, 10)  # CS setup, hold and high time: tight, as the emulated bus has none
         cs_level = ev.get("cs", 0)
@@ -231,12 +242,20 @@ class _Drawer:
         out: list[Edge] = []
         if cs_level is not None:
             out.append((t0, cs, cs_level))
+        skew = max(1, half // 4)  # data changes this long after an SCK edge out of idle (module docstring)
         first = t0 + edge_gap + (half if not cpha else 0)  # CPHA 0: the first bit is set half a period early
+        previous = None  # the previous bit's leading edge
         for k in range(n):
             tb = first + k * byte_ns
             for i in range(8):
-                edge = tb + i * period
-                change = edge if cpha else edge - half
+                edge = tb + i * period  # the bit's leading SCK edge (out of idle)
+                if cpha:  # launched on its own leading edge, sampled on the trailing one
+                    change = edge + skew
+                elif previous is not None:  # CPHA 0: launched in the previous bit's active clock half
+                    change = previous + skew
+                else:  # the transfer's first bit: set up half a period before the first edge
+                    change = edge - half
+                previous = edge
                 bit_no = 7 - i
                 out.append((change, mosi, (tx[k] >> bit_no) & 1 if k < len(tx) else 0))
                 out.append((change, miso, (rx[k] >> bit_no) & 1 if k < len(rx) else 0))

@@ -217,3 +217,91 @@ def test_events_out_of_file_order_are_drawn_at_their_own_times(tmp_path):
     assert [a["name"] for a in anns] == ["00", "00", "3F", "00"]
     for a, ev in zip(anns, ADNS_START, strict=True):
         assert 0 <= round(a["ts"] * 1000) - LEAD_NS - ev["t_ns"] < 200  # CS falls at the recorded time (+ setup)
+
+
+# Bytes whose bits read one place off differ from themselves (not 00/ff), MOSI and MISO apart.
+PHASE_TX, PHASE_RX = "a53c0f96", "5ac3f069"
+ROWS = ("MOSI transfer", "MISO transfer")
+
+
+@pytest.mark.parametrize("mode", [0, 1, 2, 3])
+def test_spi_vcd_decodes_only_in_its_own_clock_phase(tmp_path, mode):
+    """A VCD drawn in SPI mode M decodes to the transfer's bytes with sigrok's spi decoder in
+    mode M, and to other bytes with the other CPHA (same CPOL): data changes a quarter of the
+    SCK half-period after the SCK edge out of idle, so the two edges of a bit see different
+    data. Drawn at the edge itself, sigrok read a mode-1/3 VCD the same in both phases."""
+    spi = {"port": "spi0.0", "kind": "spi", "tx": PHASE_TX, "rx": PHASE_RX, "speed_hz": 1_000_000}
+    events = [{"t_ns": 0, **spi, "mode": mode, "byte_ns": 8000}, {"t_ns": 40_000, **spi, "mode": mode, "byte_ns": 9000}]
+    vcd = tmp_path / "m.vcd"
+    with open(vcd, "w") as f:
+        export(_write(tmp_path / "m.jsonl", events), f)
+    cpol, cpha = mode >> 1, mode & 1
+
+    def decoded(phase: int) -> tuple[list[str], list[str]]:
+        p = "spi0_0"
+        dec = f"spi:clk={p}_sck:mosi={p}_mosi:miso={p}_miso:cs={p}_cs:cpol={cpol}:cpha={phase}"
+        anns = sigrok(vcd, 10, dec, shown="spi=mosi-transfer:miso-transfer")
+        words = {r: [a["name"].replace(" ", "").lower() for a in anns if a["tid"] == r] for r in ROWS}
+        return words["MOSI transfer"], words["MISO transfer"]
+
+    assert decoded(cpha) == ([PHASE_TX, PHASE_TX], [PHASE_RX, PHASE_RX])
+    tx, rx = decoded(1 - cpha)
+    assert len(tx) == len(rx) == 2 and PHASE_TX not in tx and PHASE_RX not in rx
+
+
+def changes(vcd: Path) -> list[tuple[int, str, int]]:
+    """(time, signal, level) of every value change after the initial dump, read from the VCD text
+    (1-bit wires only, as the exporter writes them)."""
+    ids: dict[str, str] = {}
+    out: list[tuple[int, str, int]] = []
+    t, dump = None, False
+    for line in vcd.read_text().splitlines():
+        words = line.split()
+        if words[:2] == ["$var", "wire"]:
+            ids[words[3]] = words[4]
+        elif line.startswith("#"):
+            t = int(line[1:])
+        elif line.startswith(("$dumpvars", "$end")):
+            dump = line.startswith("$dumpvars")
+        elif t is not None and not dump and line[:1] in ("0", "1") and line[1:] in ids:
+            out.append((t, ids[line[1:]], int(line[0])))
+    return out
+
+
+@pytest.mark.parametrize("mode", [0, 1, 2, 3])
+def test_spi_data_changes_a_quarter_half_period_after_a_leading_edge(tmp_path, mode):
+    """The documented rule, edge by edge: MOSI/MISO never change at an SCK edge; every change
+    after the first bit is 125 ns (1 MHz: half-period 500 ns / 4) after a leading SCK edge."""
+    events = [{"t_ns": 0, "port": "s", "kind": "spi", "tx": PHASE_TX, "rx": PHASE_RX, "speed_hz": 10**6, "mode": mode}]
+    vcd = tmp_path / "e.vcd"
+    with open(vcd, "w") as f:
+        export(_write(tmp_path / "e.jsonl", events), f)
+    seen = changes(vcd)
+    idle = mode >> 1
+    sck = {t for t, s, _ in seen if s == "s_sck"}
+    leading = sorted(t for t, s, v in seen if s == "s_sck" and v != idle)
+    assert len(leading) == 8 * len(PHASE_TX) // 2
+    data = sorted({t for t, s, _ in seen if s in ("s_mosi", "s_miso")})
+    assert data and not sck & set(data)
+    launched = data if mode & 1 else data[1:]  # CPHA 0: the first bit is set up before any edge
+    assert all(t - 125 in leading for t in launched), [t for t in launched if t - 125 not in leading]
+    if not mode & 1:
+        assert data[0] == leading[0] - 500
+
+
+def test_i2c_sda_changes_while_scl_is_high_only_at_start_and_stop(tmp_path):
+    """SDA moves only while SCL is low (I2C data validity), except START, repeated START (falling)
+    and STOP (rising): the SPI skew leaves the golden I2C session's waveform as it was."""
+    path = TRACES / "srf02-i2c.jsonl"
+    vcd = tmp_path / "i.vcd"
+    with open(vcd, "w") as f:
+        export(path, f)
+    scl, starts, stops = 1, 0, 0
+    for _t, sig, level in changes(vcd):
+        if sig == "i2c_scl":
+            scl = level
+        elif sig == "i2c_sda" and scl:
+            starts += level == 0
+            stops += level == 1
+    i2c = [e for e in read_trace(path).events if e["kind"] == "i2c"]
+    assert starts == sum(len(e["msgs"]) for e in i2c) and stops == len(i2c) > 0
