@@ -209,7 +209,7 @@ def save_found(found: Found, target: Target, out_dir: str | Path, *, extra: dict
 def summary(doc: dict[str, Any], schedule: FaultSchedule, outcome: Outcome) -> str:
     what = doc["target"]
     lines = [
-        f"sonarhil fuzz: a failure of {what.get('command') or what.get('driver')}",
+        f"sonarhil fuzz: a failure of {what.get('command') or what.get('driver') or what.get('firmware')}",
         "",
         f"minimal fault schedule ({len(schedule.entries())} fault(s)): {schedule.describe()}",
         f"faults injected in the failing run: {outcome.injected}",

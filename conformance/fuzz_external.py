@@ -62,6 +62,18 @@ def explained_by_faults(
     return [f for f in findings if any(0 <= f["t_ns"] - t <= window_ns for t in faults.get(str(f["port"]), ()))]
 
 
+def rule_reasons(events: Sequence[dict[str, Any]], detail: dict[str, Any]) -> list[str]:
+    """The campaign's rule criterion, shared by every target (a program, the firmware): each
+    finding of severity error that no injected fault explains is a reason the run failed;
+    ``detail`` gets ``findings`` and ``explained_by_faults``."""
+    findings = [f.as_dict() for f in check_trace(list(events), [r for r in RULES if r not in EXCLUDED_RULES])]
+    explained = explained_by_faults(findings, events)
+    errors = [f for f in findings if severity(f) == "error" and f not in explained]
+    detail["findings"] = findings
+    detail["explained_by_faults"] = explained
+    return [f"rule {f['rule']} (error) at {f['t_ns'] / 1e6:.3f} ms on {f['port']}: {f['message']}" for f in errors]
+
+
 def severity(finding: dict[str, Any]) -> str:
     """A finding's severity; rules that predate severities count as errors."""
     return str(finding.get("severity") or "error")
@@ -150,14 +162,7 @@ class ExternalTarget:
         detail["stdout_tail"] = stdout[-TAIL_CHARS:]
         detail["stderr_tail"] = (run_dir / "stderr.txt").read_text(encoding="utf-8", errors="replace")[-TAIL_CHARS:]
         events = _events(trace_path, reasons)
-        findings = [f.as_dict() for f in check_trace(events, [r for r in RULES if r not in EXCLUDED_RULES])]
-        explained = explained_by_faults(findings, events)
-        errors = [f for f in findings if severity(f) == "error" and f not in explained]
-        detail["findings"] = findings
-        detail["explained_by_faults"] = explained
-        reasons += [
-            f"rule {f['rule']} (error) at {f['t_ns'] / 1e6:.3f} ms on {f['port']}: {f['message']}" for f in errors
-        ]
+        reasons += rule_reasons(events, detail)
         judged = readings_findings(events, lines)
         detail["readings"] = {"lines": len(lines), "checked": judged is not None}
         for f in judged or []:

@@ -49,6 +49,14 @@ Without -- CMD it fuzzes the project's own drivers in virtual time (a self-check
 those of --device, or all seven (srf02 serial and I2C, tic serial without and with CRC and
 I2C, cmps03, adns3080).
 
+--firmware FILE.ihx fuzzes the robot's 8051 firmware instead of a program: each run
+co-simulates it under s51 in virtual time (as conform --firmware), boots it and asks for two
+sweeps, with the faults on the SRF02's serial line (drop, duplicate, corrupt, delay,
+truncate, noise, reset). A run fails when a report does not come within --timeout virtual
+seconds (default 6 here), a reported range is not what the SRF02 presented (0, the
+firmware's "no echo", is right where a fault hit the reply), or a rule of severity error
+breaks that no injected fault explains (docs/firmware.md).
+
 --replay FILE runs the schedule of a reproduction file once (with CMD, or the file's own
 command) and exits 1 if the failure reproduces, 0 if it does not.
 """
@@ -60,11 +68,13 @@ examples:
   sonarhil fuzz --replay out/fuzz/repro.json -- python3 my_driver.py {srf02_tty}
   sonarhil fuzz --device srf02 --workers 4 --seconds 300 -- python3 my_driver.py {srf02_tty}
   sonarhil fuzz --cluster tcp://127.0.0.1:8786 --device tic --seconds 600 -- ./tic-test {tic_tty}
+  sonarhil fuzz --firmware firmware/build/sonar.ihx --runs 50    the 8051 firmware under s51
   sonarhil fuzz                                   self-check: the project's drivers, 100 runs each"""
 
 runs_type = bounded_int(1, 10_000_000)
 seconds_type = bounded_float(0.001, 30 * 86400.0)
 workers_type = bounded_int(1, 256)
+TIMEOUT_DEFAULT = 30.0
 
 
 def faults_type(text: str) -> list[str]:
@@ -79,11 +89,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "fuzz",
         usage="%(prog)s [-h] [--device DEV] [--faults KIND,...] [--seconds N | --runs N] [--seed N] "
-        "[--bench FILE] [--out DIR] [--workers N | --cluster ADDRESS] [--replay FILE] [-- CMD ARGS...]",
+        "[--bench FILE] [--out DIR] [--firmware FILE.ihx] [--workers N | --cluster ADDRESS] [--replay FILE] [-- CMD ARGS...]",
         help="fault campaigns: find the smallest fault schedule that breaks a program, and replay it",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,
+    )
+    parser.add_argument(
+        "--firmware",
+        metavar="FILE.ihx",
+        help="fuzz the robot's 8051 firmware under s51 in virtual time (faults on the SRF02's serial line; no CMD)",
+    )
+    parser.add_argument(
+        "--scenario", default="paper-fig3", metavar="NAME", help="the world of --firmware (default paper-fig3)"
     )
     parser.add_argument("--device", choices=DEVICES, help="the device whose buses get the faults (needed with CMD)")
     parser.add_argument("--faults", type=faults_type, metavar="KIND,...", help="only these fault kinds")
@@ -111,7 +129,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     where.add_argument("--cluster", metavar="ADDRESS", help="run the chunks on the Dask scheduler at ADDRESS")
     parser.add_argument(
-        "--timeout", type=seconds_type, default=30.0, metavar="S", help="a run still going after S s hangs"
+        "--timeout",
+        type=seconds_type,
+        default=TIMEOUT_DEFAULT,
+        metavar="S",
+        help="a run still going after S s hangs (--firmware: S virtual seconds without a report; default 6)",
     )
     parser.add_argument(
         "--shrink-seconds", type=seconds_type, default=120.0, metavar="S", help="time to shrink a failure (default 120)"
@@ -143,8 +165,12 @@ def target_from(desc: dict[str, Any], cmd: list[str] | None, timeout_s: float | 
         if desc.get("driver") not in HARNESSES:
             raise ValueError(f"reproduction file: unknown driver {desc.get('driver')!r}")
         return DriverTarget(str(desc["driver"]), int(desc.get("calls", 30)), int(desc.get("seed", 0)))
+    if desc.get("kind") == "firmware":
+        from conformance.fuzz_firmware import FirmwareTarget
+
+        return FirmwareTarget.from_dict({**desc, **({"timeout_s": timeout_s} if timeout_s else {})})
     if desc.get("kind") != "program":
-        raise ValueError(f"reproduction file: target kind {desc.get('kind')!r} is neither 'program' nor 'driver'")
+        raise ValueError(f"reproduction file: target kind {desc.get('kind')!r} is not 'program', 'driver' or 'firmware'")
     from conformance.fuzz_external import ExternalTarget
 
     bench = desc.get("bench") or {}
@@ -271,6 +297,29 @@ def _replay(args: argparse.Namespace, cmd: list[str]) -> int:
     return 0
 
 
+def _fuzz_firmware(args: argparse.Namespace, cmd: list[str]) -> int:
+    """`fuzz --firmware`: the same campaign with the co-simulation as its runner."""
+    from conformance.fuzz_firmware import FirmwareTarget, firmware_targets
+    from conformance.fuzz_space import FuzzSpace
+    from emulators.world.scenario import load_scenario
+
+    if cmd:
+        raise ValueError("--firmware fuzzes the firmware itself: give no CMD after it")
+    if args.device not in (None, "srf02") or args.bench or args.target_cm is not None:
+        raise ValueError("--firmware builds its own rig (the SRF02 on the 8051's UART): no --device, --bench, --target-cm")
+    if not Path(args.firmware).is_file():
+        raise ValueError(f"--firmware {args.firmware}: no such file (build it with `make firmware`)")
+    load_scenario(args.scenario)  # a bad name fails here, once, not in every run
+    timeout = args.timeout if args.timeout != TIMEOUT_DEFAULT else 6.0
+    target = FirmwareTarget(str(args.firmware), args.scenario, seed=None, timeout_s=timeout)
+    space = FuzzSpace(firmware_targets(args.faults), max_at=target.max_at())
+    runs = args.runs
+    if runs is None and args.seconds is None:
+        args.seconds = 60.0
+    result = _campaign(args, target, space, "firmware", runs)
+    return 1 if result.found is not None else 0
+
+
 def _needs_hypothesis() -> None:
     try:
         import hypothesis  # noqa: F401
@@ -286,6 +335,8 @@ def run(args: argparse.Namespace) -> int:
     cmd = _command(args)
     if args.replay:
         return _replay(args, cmd)
+    if args.firmware is not None:
+        return _fuzz_firmware(args, cmd)
     if cmd:
         if args.device is None:
             raise ValueError("--device is needed with a command: which device's buses get the faults")

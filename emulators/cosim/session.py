@@ -1,7 +1,8 @@
 """A firmware bench: a scenario's world, the SRF02 on the firmware's UART, the bare stepper
 turning it, the link device, and the firmware under s51, all on one VirtualClock.
 
-``FirmwareSession(ihx, scenario)`` builds them; ``link`` is the base station's end
+``FirmwareSession(ihx, scenario)`` builds them (``faults``: fault plans on the rig's targets,
+as a bench's ``[faults.*]``: ``srf02`` is the SRF02's serial line to the 8051); ``link`` is the base station's end
 (`VirtualTcpPort`, a TCP connection to the link device); ``sweep()`` asks the firmware for
 one sweep and returns its report (protocol/robot_link.py).
 """
@@ -34,6 +35,7 @@ class FirmwareSession:
         spec: StepperSpec | None = None,
         keep: bool = True,
         devices: bool = False,
+        faults: dict[str, Any] | None = None,
     ) -> None:
         self.world = World.from_scenario(scenario, seed)
         self.clock = VirtualClock()
@@ -47,7 +49,7 @@ class FirmwareSession:
                 "heading": self.world.heading_source(),
                 "motion": self.world.motion_source(),
             },
-            options={"tic": False, "cmps03": devices, "adns3080": devices},
+            options={"tic": False, "cmps03": devices, "adns3080": devices, "faults": dict(faults or {})},
         )
         rig_header = {
             **(header or {}),
