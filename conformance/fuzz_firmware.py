@@ -9,9 +9,9 @@ boot, asks for ``sweeps`` sweeps over the link and judges the run. It fails when
 - the firmware does not boot, or stops reporting: a report does not arrive within
   ``timeout_s`` of virtual time after the base station's ``S`` (a hang), or arrives broken;
 - a reported range differs from what the SRF02 presented for it (`pair_ranges`: each
-  get-range command the firmware sent, paired with the SRF02's reply to it, the value before
-  any fault as conformance/readings.py reads it); a 0 ("no echo", the firmware's value when
-  no complete reply came within its reply timeout) is right where a fault hit that reply;
+  get-range command the firmware sent, paired with the SRF02's result at that time, the
+  reply before any fault); a 0 ("no echo", the firmware's value when no complete reply came
+  within its reply timeout) is right where a fault hit the line;
 - a rule of severity error has a finding no injected fault explains (the campaign's policy:
   `conformance.fuzz_external.rule_reasons`).
 
@@ -29,7 +29,6 @@ from typing import Any
 
 from conformance.fuzz import Outcome
 from conformance.fuzz_external import rule_reasons
-from conformance.readings import presented_values
 from emulators.faults import FaultSchedule, injected_faults
 from protocol import srf02
 from protocol.robot_link import POSITIONS, REPORT_LEN, Report, ReportError, decode_report
@@ -73,33 +72,45 @@ def get_range_times(events: Sequence[dict[str, Any]], since_ns: int, port: str =
     return out
 
 
-def pair_ranges(
-    events: Sequence[dict[str, Any]], report: Report, since_ns: int, *, reverse: bool
-) -> list[str]:
-    """The readings criterion for one report: the report's ranges (index order; ``reverse``:
-    the sweep measured 11..0) against what the SRF02 presented after each get-range command
-    (before the next command). Returns one reason a mismatch."""
+def results(events: Sequence[dict[str, Any]], port: str = FIRMWARE_TARGET) -> list[tuple[int, int]]:
+    """(time the result is ready, the result) of each ranging the SRF02 did: its ``truth``
+    event's ``reading``, the value its result register holds and a get-range returns
+    (SRF02-CMD-5) until the next ranging, whatever a fault then does to the reply bytes. A
+    ranging command a fault garbled makes no ranging: the register keeps the previous one."""
+    return sorted(
+        (int(ev.get("ready_ns", ev["t_ns"])), int(ev["reading"]))
+        for ev in events
+        if ev.get("kind") == "truth" and ev.get("port") == port and isinstance(ev.get("reading"), int)
+    )
+
+
+def pair_ranges(events: Sequence[dict[str, Any]], report: Report, since_ns: int, *, reverse: bool) -> list[str]:
+    """The readings criterion for one report: each reported range (index order; ``reverse``:
+    the sweep measured 11..0) against the SRF02's result when the firmware asked for it (its
+    n-th get-range command of the sweep). A 0 ("no echo": what the firmware reports when no
+    whole reply came within its reply timeout) is right when an injected fault hit the line
+    since the previous get-range. Returns one reason a mismatch.
+
+    Why not the reply bytes (conformance/readings.py's reading of the wire): a reply a fault
+    delayed lands in the next position's window, and line noise on a command shifts a
+    byte-stream parser; the device's result register is what the wire carried before faults."""
     times = get_range_times(events, since_ns)
     if len(times) != POSITIONS:
         return [f"sweep {report.sweep}: the firmware sent {len(times)} get-range commands, not {POSITIONS}"]
-    presented = [p for p in presented_values(events) if p.device == "srf02" and p.quantity == "range"]
+    ready = results(events)
     faulted = [int(e["t_ns"]) for e in injected_faults(events) if str(e.get("port")) == FIRMWARE_TARGET]
     order = list(range(POSITIONS))[::-1] if reverse else list(range(POSITIONS))
     reasons = []
     for n, t in enumerate(times):
-        end = times[n + 1] if n + 1 < POSITIONS else t + 1_000_000_000
-        got = [p for p in presented if t <= p.t_ns < end]
+        before = times[n - 1] if n else since_ns
+        value = next((v for r, v in reversed(ready) if r <= t), None)
         k = order[n]
         reported = report.ranges_cm[k]
-        hit = any(t <= f < end for f in faulted)
-        # the last one: a reply a fault cut short is recorded when the next byte would have come
-        value = got[-1].values["range"] if got else None
-        if reported == value or (reported == 0 and (hit or value is None)):
+        if reported == value or (reported == 0 and any(before <= f <= t + 1_000_000_000 for f in faulted)):
             continue
-        shown = "nothing" if value is None else f"{value} cm ({got[-1].data.hex()})"
         reasons.append(
             f"reading: sweep {report.sweep} position {k} ({k * 30} deg): the firmware reported {reported} cm, "
-            f"the SRF02 presented {shown} to the get-range at {t / 1e6:.3f} ms (SRF02-RES-1)"
+            f"the SRF02's result was {value} cm at its get-range at {t / 1e6:.3f} ms (SRF02-CMD-5)"
         )
     return reasons
 
