@@ -89,7 +89,7 @@ def pair_ranges(events: Sequence[dict[str, Any]], report: Report, since_ns: int,
     the sweep measured 11..0) against the SRF02's result when the firmware asked for it (its
     n-th get-range command of the sweep). A 0 ("no echo": what the firmware reports when no
     whole reply came within its reply timeout) is right when an injected fault hit the line
-    since the previous get-range. Returns one reason a mismatch.
+    since the previous get-range, or when the SRF02 never ranged (nothing to present). Returns one reason a mismatch.
 
     Why not the reply bytes (conformance/readings.py's reading of the wire): a reply a fault
     delayed lands in the next position's window, and line noise on a command shifts a
@@ -106,7 +106,8 @@ def pair_ranges(events: Sequence[dict[str, Any]], report: Report, since_ns: int,
         value = next((v for r, v in reversed(ready) if r <= t), None)
         k = order[n]
         reported = report.ranges_cm[k]
-        if reported == value or (reported == 0 and any(before <= f <= t + 1_000_000_000 for f in faulted)):
+        hit = any(before <= f <= t + 1_000_000_000 for f in faulted)
+        if reported == value or (reported == 0 and (hit or value is None)):
             continue
         reasons.append(
             f"reading: sweep {report.sweep} position {k} ({k * 30} deg): the firmware reported {reported} cm, "
