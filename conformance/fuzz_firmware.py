@@ -190,8 +190,8 @@ class FirmwareTarget:
                     reasons.append(f"bad report: sweep {n}: {exc}")
                     break
                 detail["reports"].append(list(report.ranges_cm))
-                reasons += pair_ranges(session.trace.events, report, since, reverse=bool(report.sweep & 1))
-            events = sorted(session.trace.events, key=lambda e: e["t_ns"])  # s51 writes ahead (docs/firmware.md)
+                reasons += pair_ranges(session.trace.events or [], report, since, reverse=bool(report.sweep & 1))
+            events = sorted(session.trace.events or [], key=lambda e: e["t_ns"])  # s51 writes ahead (docs/firmware.md)
         reasons += rule_reasons(events, detail)
         return Outcome(
             bool(reasons), reasons, len(injected_faults(events)), time.monotonic() - started, str(trace_path), detail

@@ -89,7 +89,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "fuzz",
         usage="%(prog)s [-h] [--device DEV] [--faults KIND,...] [--seconds N | --runs N] [--seed N] "
-        "[--bench FILE] [--out DIR] [--firmware FILE.ihx] [--workers N | --cluster ADDRESS] [--replay FILE] [-- CMD ARGS...]",
+        "[--bench FILE] [--out DIR] [--firmware FILE.ihx]\n            "
+        "[--workers N | --cluster ADDRESS] [--replay FILE] [-- CMD ARGS...]",
         help="fault campaigns: find the smallest fault schedule that breaks a program, and replay it",
         description=DESCRIPTION,
         epilog=EPILOG,
@@ -170,7 +171,8 @@ def target_from(desc: dict[str, Any], cmd: list[str] | None, timeout_s: float | 
 
         return FirmwareTarget.from_dict({**desc, **({"timeout_s": timeout_s} if timeout_s else {})})
     if desc.get("kind") != "program":
-        raise ValueError(f"reproduction file: target kind {desc.get('kind')!r} is not 'program', 'driver' or 'firmware'")
+        kind = desc.get("kind")
+        raise ValueError(f"reproduction file: target kind {kind!r} is not 'program', 'driver' or 'firmware'")
     from conformance.fuzz_external import ExternalTarget
 
     bench = desc.get("bench") or {}
@@ -306,7 +308,7 @@ def _fuzz_firmware(args: argparse.Namespace, cmd: list[str]) -> int:
     if cmd:
         raise ValueError("--firmware fuzzes the firmware itself: give no CMD after it")
     if args.device not in (None, "srf02") or args.bench or args.target_cm is not None:
-        raise ValueError("--firmware builds its own rig (the SRF02 on the 8051's UART): no --device, --bench, --target-cm")
+        raise ValueError("--firmware builds its own rig (the SRF02 on the 8051's UART): no --device, --bench, --target")
     if not Path(args.firmware).is_file():
         raise ValueError(f"--firmware {args.firmware}: no such file (build it with `make firmware`)")
     load_scenario(args.scenario)  # a bad name fails here, once, not in every run
