@@ -5,12 +5,17 @@ OUT ?= build
 VARIANTS := short_wait mode1 step_ranging phase_order
 
 .PHONY: all variants clean
-all: $(OUT)/sonar.ihx variants
+all: $(OUT)/sonar.ihx $(OUT)/sonar_auto.ihx variants
 variants: $(foreach v,$(VARIANTS),$(OUT)/sonar_$(v).ihx)
 
 $(OUT)/sonar.ihx: sonar.c
 	@mkdir -p $(OUT)/ref
 	$(SDCC) $(CFLAGS) -o $(OUT)/ref/ $< && cp $(OUT)/ref/sonar.ihx $@
+
+# sweeps once after boot without the base station's 'S' (real-time mode, docs/firmware.md)
+$(OUT)/sonar_auto.ihx: sonar.c
+	@mkdir -p $(OUT)/auto
+	$(SDCC) $(CFLAGS) -DAUTO_SWEEP -o $(OUT)/auto/ $< && cp $(OUT)/auto/sonar.ihx $@
 
 $(OUT)/sonar_%.ihx: sonar.c
 	@mkdir -p $(OUT)/$*

@@ -221,6 +221,9 @@ void main(void)
     TR1 = 1;
     delay_ms(100); /* the SRF02 needs time after power-up */
     link_send('B');
+#ifdef AUTO_SWEEP
+    sweep(); /* real-time mode (docs/firmware.md): no base station on RXD, which is the pty's */
+#endif
     for (;;) {
         int c = uart_recv(1000);
         if (c == 'S')

@@ -62,7 +62,9 @@ class StepResult:
 class Ucsim:
     """One s51 process running ``ihx`` at ``xtal_hz``; close() ends it."""
 
-    def __init__(self, ihx: str | os.PathLike[str], xtal_hz: int = 11_059_200) -> None:
+    def __init__(self, ihx: str | os.PathLike[str], xtal_hz: int = 11_059_200, tty: str | None = None) -> None:
+        """``tty``: UART0 on that terminal (``-s TTY``: real time, emulators/cosim/realtime.py)
+        instead of the FIFO the lockstep runner writes."""
         exe = s51_path()
         if not Path(ihx).is_file():
             raise UcsimError(f"{ihx}: no such firmware image")
@@ -79,7 +81,8 @@ class Ucsim:
         if wake is not None:
             env["LD_PRELOAD"] = " ".join(p for p in (str(wake), env.get("LD_PRELOAD", "")) if p)
         self.proc = subprocess.Popen(
-            [exe, "-t", "51", "-X", str(xtal_hz), "-P", "-b", "-c", "-", "-S", f"in={self.rx_fifo},out=/dev/null"],
+            [exe, "-t", "51", "-X", str(xtal_hz), "-P", "-b", "-c", "-"]
+            + (["-s", tty] if tty is not None else ["-S", f"in={self.rx_fifo},out=/dev/null"]),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
