@@ -13,9 +13,11 @@ A program under test (the DUT) may print its readings on stdout as JSON lines
 last ranging command chose (docs/devices/srf02.md SRF02-RES-1, SRF02-CMD-1, SRF02-CMD-2,
 SRF02-CMD-5), the CMPS03's bearing byte and word (CMPS03-REG-2, CMPS03-REG-3), the ADNS-3080's
 Delta_X / Delta_Y (ADNS-MOT-2, ADNS-MOT-5), the Tic's current position (TIC-VAR-1, TIC-I2C-1).
-Where an injected fault changed a reply, the value before the fault is used (a serial fault's
-``reply``, an I2C ``corrupt``'s flipped bit undone; a read a ``busy`` fault answered presents
-nothing). It reads only `protocol` and trace events, so it judges a capture of real hardware
+Replies are paired with their requests across injected faults (docs/conform.md, "Across
+injected faults"): a damaged reply counts as the device meant it (a serial fault's ``reply``, a
+``corrupt``'s flipped bit undone), one whose value the host could not have had (truncated, lost,
+read under ``busy``) presents nothing, and bytes a fault kept from the device (``lost``, ``got``)
+are not the device's requests. It reads only `protocol` and trace events, so it judges a capture of real hardware
 the same way.
 
 `check_readings(events, readings)` compares each reading with the device's latest value at the
@@ -30,7 +32,7 @@ from __future__ import annotations
 import bisect
 import json
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -165,83 +167,226 @@ def parse_reading(text: str, t_ns: int, lineno: int = 0) -> Reading | None:
 
 
 class _Replies:
-    """Serial replies by expectation: each expected reply takes its length of the device's
-    bytes, in order; an injected fault's ``reply`` stands for the bytes it changed."""
+    """The device's replies, paired with its requests across injected faults (docs/faults.md).
+
+    ``expected`` holds the replies the device owes, in the order it answers them (its own
+    parser's view of the bytes it received: a byte ``noise`` garbled counts as what the device
+    ``got``, one marked ``lost`` never reached it). An unfaulted reply takes its length of the
+    wire's bytes. A faulted one is named by its fault notes (``reply_no``, ``reply``: the bytes
+    as the device meant them): its wire bytes are computed from the notes (``keep``, dropped,
+    doubled, flipped bytes) and skipped, arriving late for a ``delay``, not at all when the
+    port was closed; so a later reply is never read from a damaged one's bytes."""
 
     def __init__(self) -> None:
-        self.expected: list[tuple[int, Any]] = []  # (length, tag)
+        self.expected: list[list[Any]] = []  # [length, tag, wire bytes or None, presented or None]
         self.buf = bytearray()
-        self.original: bytes | None = None
         self.first_t: int | None = None
+        self.done = 0  # replies the device emitted so far (the wrapper's ``reply_no`` counts them)
+        self.late: list[tuple[int, bytes]] = []  # delayed replies: (release t, wire bytes)
+
+    def reset(self) -> None:
+        """A power glitch: owed replies are never sent, held ones are lost."""
+        self.expected.clear()
+        self.late.clear()
+        self.buf.clear()
+        self.first_t = None
+
+    def faulted(self, notes: list[Event]) -> Iterator[tuple[int, Any, bytes]]:
+        """One reply's fault notes: the reply it was (by ``reply_no``), the bytes the host got
+        instead; yields (t, tag, reply as meant) when the host could have got it."""
+        first = notes[0]
+        index = int(first.get("reply_no", self.done + 1)) - 1 - self.done
+        if not 0 <= index < len(self.expected) or self.expected[index][2] is not None:
+            index = next((i for i, e in enumerate(self.expected) if e[2] is None), -1)
+        if index < 0:
+            return
+        meant = bytes.fromhex(first["reply"])
+        kinds = {n["fault"] for n in notes}
+        wire = bytearray(meant)
+        keep = next((int(n["keep"]) for n in notes if n["fault"] == "truncate" and "keep" in n), len(meant))
+        del wire[keep:]
+        for n in sorted((n for n in notes if "byte" in n), key=lambda n: -int(n["byte"])):
+            i = int(n["byte"])
+            if i >= len(wire):
+                continue
+            if n["fault"] == "drop":
+                del wire[i]
+            elif n["fault"] == "duplicate":
+                wire.insert(i, wire[i])
+            elif n["fault"] == "corrupt" and "bit" in n:
+                wire[i] ^= 1 << int(n["bit"])
+        entry = self.expected[index]
+        t = int(first["t_ns"])
+        lost = "reopen" in kinds  # the port was closed: nothing went out
+        if "delay" in kinds:
+            delay = next(int(n["delay_ns"]) for n in notes if n["fault"] == "delay")
+            t += delay
+            if not lost:
+                self.late.append((t, bytes(wire)))
+            wire = bytearray()
+        elif lost:
+            wire = bytearray()
+        entry[2] = bytes(wire)
+        # truncated or lost: the host never had the value; damaged bytes: judged by the reply as meant
+        if not lost and "truncate" not in kinds and len(meant) == entry[0]:
+            entry[3] = (t, meant)
+        yield from self._pair(t)
 
     def feed(self, t_ns: int, data: bytes) -> Iterator[tuple[int, Any, bytes]]:
-        if self.original is not None:
-            data, self.original = self.original, None
+        for release, late in list(self.late):
+            if release <= t_ns and data.startswith(late):
+                self.late.remove((release, late))
+                data = data[len(late) :]
         if self.first_t is None:
             self.first_t = t_ns
         self.buf += data
-        while self.expected and len(self.buf) >= self.expected[0][0]:
-            n, tag = self.expected.pop(0)
-            reply, self.buf[:] = bytes(self.buf[:n]), self.buf[n:]
-            yield (t_ns if self.first_t is None else self.first_t), tag, reply
+        yield from self._pair(t_ns)
+
+    def _pair(self, t_ns: int) -> Iterator[tuple[int, Any, bytes]]:
+        while self.expected:
+            n, tag, wire, presented = self.expected[0]
+            size = n if wire is None else len(wire)
+            if len(self.buf) < size:
+                break
+            self.expected.pop(0)
+            self.done += 1
+            reply, self.buf[:] = bytes(self.buf[:size]), self.buf[size:]
+            if wire is None:
+                yield (t_ns if self.first_t is None else self.first_t), tag, reply
+            elif presented is not None:
+                yield presented[0], tag, presented[1]
             self.first_t = t_ns if self.buf else None
         if not self.expected:
             self.buf.clear()
             self.first_t = None
 
 
-def _srf02_serial(events: Sequence[Event], port: str) -> Iterator[Presented]:
-    parser, replies = srf02.SerialCommandParser(), _Replies()
-    unit: dict[int, str] = {}
+class _Received:
+    """The bytes the device received, from the host's bytes and the faults on them: a ``lost``
+    byte never arrived, a ``noise`` byte arrived as ``got``; a ``reset`` starts the device
+    over. Bytes wait here until a fault could no longer apply to them (the next device-side
+    event), so a fault noted after its byte's ``host>dev`` event still finds it."""
+
+    def __init__(self) -> None:
+        self.pending = bytearray()
+
+    def fault(self, ev: Event) -> tuple[bytes, bytes | None]:
+        """(the bytes before the faulted one, what the device got for it: None when lost)."""
+        value = ev.get("value")
+        at = self.pending.find(bytes([value])) if isinstance(value, int) and 0 <= value < 256 else -1
+        if at < 0:
+            before, self.pending = bytes(self.pending), bytearray()
+            got = None if ev.get("lost") else ev.get("got")
+            return before, (bytes([got]) if isinstance(got, int) and 0 <= got < 256 else None)
+        before = bytes(self.pending[:at])
+        del self.pending[: at + 1]
+        got = None if ev.get("lost") else ev.get("got", value)
+        return before, (bytes([got]) if isinstance(got, int) and 0 <= got < 256 else None)
+
+    def take(self) -> bytes:
+        out, self.pending = bytes(self.pending), bytearray()
+        return out
+
+
+Requests = Callable[[bytes], Iterator[tuple[int, Any]]]  # received bytes -> (reply length, tag) per request
+
+
+def _serial_replies(
+    events: Sequence[Event], port: str, requests: Requests, new_parser: Callable[[], None]
+) -> Iterator[tuple[int, Any, bytes]]:
+    """(t, tag, reply) for each reply the device on ``port`` gave to a request ``requests``
+    makes of the bytes it received, across the injected faults (see `_Replies`, `_Received`)."""
+    replies, received = _Replies(), _Received()
+    notes: list[Event] = []
+
+    def deliver(data: bytes) -> None:
+        for n, tag in requests(data):
+            replies.expected.append([n, tag, None, None])
+
+    def close_notes() -> Iterator[tuple[int, Any, bytes]]:
+        if notes:
+            group = notes[:]
+            notes.clear()
+            yield from replies.faulted(group)
+
     for ev in events:
         if ev["port"] != port:
             continue
-        if ev["kind"] == "fault" and ev.get("injected") and "reply" in ev:
-            replies.original = bytes.fromhex(ev["reply"])
-        if ev["kind"] != "serial":
+        kind = ev["kind"]
+        if kind == "fault" and ev.get("injected"):
+            if ev.get("dir") == "host>dev":
+                yield from close_notes()
+                before, got = received.fault(ev)
+                deliver(before)
+                if ev.get("fault") == "reset":
+                    new_parser()
+                    replies.reset()
+                elif ev.get("fault") == "reopen" and "until_ns" in ev:
+                    replies.late.clear()  # held replies are lost
+                if got is not None:
+                    deliver(got)
+            elif "reply" in ev:
+                if notes and notes[0].get("reply_no") != ev.get("reply_no"):
+                    yield from close_notes()
+                deliver(received.take())
+                notes.append(ev)
             continue
+        if kind != "serial":
+            continue
+        yield from close_notes()
         data = bytes.fromhex(ev["data"])
         if ev["dir"] == "host>dev":
-            for addr, cmd in parser.feed(data):
-                ranging = srf02.RANGING.get(cmd)
-                if ranging is not None:
-                    unit[addr] = ranging.unit
-                    if ranging.auto:
-                        replies.expected.append((2, ("range", addr)))
-                elif cmd == srf02.GET_RANGE:
-                    replies.expected.append((2, ("range", addr)))
-                elif cmd == srf02.GET_MINIMUM:
-                    replies.expected.append((2, ("minimum", addr)))
-                elif cmd == srf02.GET_VERSION:
-                    replies.expected.append((1, ("version", addr)))
+            received.pending += data
             continue
-        for t, (what, addr), reply in replies.feed(ev["t_ns"], data):
-            if what == "range" and addr in unit:
-                value = srf02.decode_result(reply)
-                yield Presented(t, port, "srf02", addr, "range", {"range": value}, unit[addr], reply)
+        deliver(received.take())
+        yield from replies.feed(ev["t_ns"], data)
+    yield from close_notes()
+
+
+def _srf02_serial(events: Sequence[Event], port: str) -> Iterator[Presented]:
+    parser = [srf02.SerialCommandParser()]
+    unit: dict[int, str] = {}
+
+    def requests(data: bytes) -> Iterator[tuple[int, Any]]:
+        for addr, cmd in parser[0].feed(data):
+            ranging = srf02.RANGING.get(cmd)
+            if ranging is not None:
+                unit[addr] = ranging.unit
+                if ranging.auto:
+                    yield 2, ("range", addr)
+            elif cmd == srf02.GET_RANGE:
+                yield 2, ("range", addr)
+            elif cmd == srf02.GET_MINIMUM:
+                yield 2, ("minimum", addr)
+            elif cmd == srf02.GET_VERSION:
+                yield 1, ("version", addr)
+
+    def new_parser() -> None:
+        parser[0] = srf02.SerialCommandParser()
+
+    for t, (what, addr), reply in _serial_replies(events, port, requests, new_parser):
+        if what == "range" and addr in unit:
+            value = srf02.decode_result(reply)
+            yield Presented(t, port, "srf02", addr, "range", {"range": value}, unit[addr], reply)
 
 
 def _tic_serial(events: Sequence[Event], port: str) -> Iterator[Presented]:
-    parser, replies = tic.SerialCommandParser(), _Replies()
-    for ev in events:
-        if ev["port"] != port:
-            continue
-        if ev["kind"] == "fault" and ev.get("injected") and "reply" in ev:
-            replies.original = bytes.fromhex(ev["reply"])
-        if ev["kind"] != "serial":
-            continue
-        data = bytes.fromhex(ev["data"])
-        if ev["dir"] == "host>dev":
-            for cmd in parser.feed(data):
-                if isinstance(cmd, tic.Command) and isinstance(cmd.value, tuple):
-                    offset, length = cmd.value
-                    kind = "var" if cmd.cmd in (tic.GET_VARIABLE, tic.GET_VARIABLE_AND_CLEAR_ERRORS) else "setting"
-                    replies.expected.append((length, (kind, offset)))
-            continue
-        for t, (kind, offset), block in replies.feed(ev["t_ns"], data):
-            p = _tic_position(t, port, offset, block) if kind == "var" else None
-            if p is not None:
-                yield p
+    parser = [tic.SerialCommandParser()]
+
+    def requests(data: bytes) -> Iterator[tuple[int, Any]]:
+        for cmd in parser[0].feed(data):
+            if isinstance(cmd, tic.Command) and isinstance(cmd.value, tuple):
+                offset, length = cmd.value
+                kind = "var" if cmd.cmd in (tic.GET_VARIABLE, tic.GET_VARIABLE_AND_CLEAR_ERRORS) else "setting"
+                yield length, (kind, offset)
+
+    def new_parser() -> None:
+        parser[0] = tic.SerialCommandParser()
+
+    for t, (kind, offset), block in _serial_replies(events, port, requests, new_parser):
+        p = _tic_position(t, port, offset, block) if kind == "var" else None
+        if p is not None:
+            yield p
 
 
 def _tic_position(t_ns: int, port: str, offset: int, block: bytes) -> Presented | None:
@@ -301,66 +446,89 @@ class _I2CRegisters:
         return None
 
 
+_I2C_UNKNOWABLE = ("busy", "truncate", "duplicate", "reset")  # the read's bytes are not what the device meant
+
+
+def _i2c_transaction(regs: _I2CRegisters, ev: Event, faults: list[Event]) -> Iterator[Presented]:
+    """One transaction with the faults noted after it (docs/faults.md): a ``drop``ped write
+    never reached the device (its pointer and command stay); a ``corrupt`` bit is undone;
+    under ``busy``, ``truncate``, ``duplicate`` or ``reset`` the read's value is unknowable,
+    so it presents nothing (a reading of it is judged by the values before)."""
+    kinds = {f.get("fault") for f in faults}
+    dropped = [f.get("why", "") for f in faults if f.get("fault") == "drop"]
+    reads: list[tuple[int, bytearray]] = []
+    for msg in ev["msgs"]:
+        if msg.get("nak"):
+            break
+        addr, data = msg.get("addr", ev["addr"]), bytes.fromhex(msg.get("data", ""))
+        if msg["op"] == "w":
+            lost = next((w for w in dropped if f"write of {data.hex() or 'nothing'} " in w), None)
+            if lost is not None:
+                dropped.remove(lost)
+                continue
+            regs.write(addr, data)
+        else:
+            reads.append((addr, bytearray(data)))
+    for f in faults:
+        if f.get("fault") == "corrupt" and "byte" in f and "bit" in f and reads:
+            last = reads[-1][1]
+            if 0 <= f["byte"] < len(last):
+                last[f["byte"]] ^= 1 << f["bit"]  # the byte the device presented
+    unknowable = any(k in kinds for k in _I2C_UNKNOWABLE)
+    for addr, read in reads:
+        p = regs.read(ev["t_ns"], ev["port"], addr, bytes(read))
+        if p is not None and not unknowable:
+            yield p
+
+
 def _i2c(events: Sequence[Event]) -> Iterator[Presented]:
     regs = _I2CRegisters()
-    held: list[tuple[Event, list[bytearray]]] = []  # the last transaction per port, until its faults are in
-
-    def flush(port: str, busy: bool = False) -> Iterator[Presented]:
-        for ev, reads in [h for h in held if h[0]["port"] == port]:
-            held.remove((ev, reads))
-            if busy:
-                continue
-            for msg, data in zip((m for m in ev["msgs"] if m["op"] == "r" and "data" in m), reads, strict=False):
-                p = regs.read(ev["t_ns"], ev["port"], msg.get("addr", ev["addr"]), bytes(data))
-                if p is not None:
-                    yield p
-
+    held: dict[str, tuple[Event, list[Event]]] = {}  # the last transaction per port, until its faults are in
     for ev in events:
-        if ev["kind"] == "fault" and ev.get("injected") and any(h[0]["port"] == ev["port"] for h in held):
-            if ev.get("fault") == "busy" and "length" in ev:
-                yield from flush(ev["port"], busy=True)
-            elif ev.get("fault") == "corrupt" and "byte" in ev and "bit" in ev:
-                last = next(h[1] for h in held if h[0]["port"] == ev["port"])
-                if last and 0 <= ev["byte"] < len(last[-1]):
-                    last[-1][ev["byte"]] ^= 1 << ev["bit"]  # the byte the device presented
+        if ev["kind"] == "fault" and ev.get("injected") and ev["port"] in held:
+            held[ev["port"]][1].append(ev)
             continue
         if ev["kind"] != "i2c":
             continue
-        yield from flush(ev["port"])
-        reads: list[bytearray] = []
-        for msg in ev["msgs"]:
-            if msg.get("nak"):
-                break
-            addr, data = msg.get("addr", ev["addr"]), bytes.fromhex(msg.get("data", ""))
-            if msg["op"] == "w":
-                regs.write(addr, data)
-            else:
-                reads.append(bytearray(data))
-        held.append((ev, reads))
-    for port in sorted({h[0]["port"] for h in held}):
-        yield from flush(port)
+        if ev["port"] in held:
+            yield from _i2c_transaction(regs, *held.pop(ev["port"]))
+        held[ev["port"]] = (ev, [])
+    for port in sorted(held):
+        yield from _i2c_transaction(regs, *held[port])
+
+
+_SPI_UNKNOWABLE = ("busy", "truncate", "duplicate", "drop", "reset")  # MISO is not what the device meant
 
 
 def _adns(events: Sequence[Event]) -> Iterator[Presented]:
     """Delta_X / Delta_Y reads (in one transfer, or address and data split over two), and
-    Motion_Burst's bytes 1-2 (ADNS-MOT-2, ADNS-MOT-5)."""
+    Motion_Burst's bytes 1-2 (ADNS-MOT-2, ADNS-MOT-5). A transfer's fault notes follow it in
+    the trace: a ``corrupt`` bit is undone; after the other faults the value is unknowable
+    and presents nothing (docs/faults.md)."""
     waiting: dict[str, int] = {}
-    for ev in events:
-        if ev["kind"] != "spi":
-            continue
-        port, tx, rx = ev["port"], bytes.fromhex(ev.get("tx", "")), bytes.fromhex(ev.get("rx", ""))
+    held: dict[str, tuple[Event, list[Event]]] = {}
+
+    def judge(ev: Event, faults: list[Event]) -> Iterator[Presented]:
+        port, tx, rx = ev["port"], bytes.fromhex(ev.get("tx", "")), bytearray.fromhex(ev.get("rx", ""))
         if not tx:
-            continue
+            return
+        for f in faults:
+            if f.get("fault") == "corrupt" and "byte" in f and "bit" in f and 0 <= f["byte"] < len(rx):
+                rx[f["byte"]] ^= 1 << f["bit"]
+        unknowable = any(f.get("fault") in _SPI_UNKNOWABLE for f in faults)
         if port in waiting and not tx[0] & adns.WRITE_BIT and not any(tx):
-            register, data = waiting.pop(port), rx
+            register, data = waiting.pop(port), bytes(rx)
         else:
             waiting.pop(port, None)
             if tx[0] & adns.WRITE_BIT:
-                continue
+                return
             if len(tx) == 1:
-                waiting[port] = tx[0]
-                continue
-            register, data = tx[0], rx[1:]
+                if not unknowable:
+                    waiting[port] = tx[0]
+                return
+            register, data = tx[0], bytes(rx[1:])
+        if unknowable:
+            return
         signed = [b - 256 if b & 0x80 else b for b in data]
         if register == adns.MOTION_BURST and len(data) >= 3:
             for name, value in (("dx", signed[1]), ("dy", signed[2])):
@@ -368,6 +536,16 @@ def _adns(events: Sequence[Event]) -> Iterator[Presented]:
         elif register in (adns.DELTA_X, adns.DELTA_Y) and data:
             name = "dx" if register == adns.DELTA_X else "dy"
             yield Presented(ev["t_ns"], port, "adns3080", None, name, {name: signed[0]}, "counts", data[:1])
+
+    for ev in events:
+        if ev["kind"] == "fault" and ev.get("injected") and ev["port"] in held:
+            held[ev["port"]][1].append(ev)
+        elif ev["kind"] == "spi":
+            if ev["port"] in held:
+                yield from judge(*held.pop(ev["port"]))
+            held[ev["port"]] = (ev, [])
+    for port in sorted(held):
+        yield from judge(*held[port])
 
 
 def presented_values(events: Iterable[Event]) -> list[Presented]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from conformance import readings as rd
@@ -336,3 +336,162 @@ def test_readings_of_the_emulated_srf02_in_virtual_time(tmp_path):
     assert rd.check_readings(trace.events, lines) == []
     assert len(rd.check_readings(trace.events, swapped)) == 3
     assert examples(1) >= 1
+
+
+# ---------------------------------------------------------------- across injected faults (docs/faults.md)
+
+
+def faulty_srf02_run(schedule, calls=4):
+    """The SRF02 serial bus behind a fault schedule, read by the project's careful driver
+    (send-back, resync and re-alignment probes after a failure) in virtual time. The ranger
+    sees a fixed 100 cm, so a correct DUT prints 100 for each range it got; (trace, lines,
+    what the driver returned, how many faults were injected)."""
+    import serial
+
+    from emulators.ports import protocol_sonarhil
+    from mapper.drivers.srf02 import SRF02Error, SRF02SerialDriver
+
+    clock, trace = VirtualClock(), Trace(keep=True)
+    options = {"tic": False, "cmps03": False, "adns3080": False, "faults": {"srf02": {"seed": 1, "schedule": schedule}}}
+    rig = build_rig(clock, trace, target_cm=100.0, options=options)
+    protocol_sonarhil.install()
+    protocol_sonarhil.register_endpoint("readings-faults", rig.serial_endpoints["srf02"])
+    port = serial.serial_for_url("sonarhil://readings-faults", baudrate=9600, stopbits=2, timeout=0.1)
+    driver = SRF02SerialDriver(port, clock, send_back=True)
+    lines, got = [], []
+    for _ in range(calls):
+        try:
+            got.append(driver.range_cm())
+        except SRF02Error:
+            continue
+        lines.append(reading(clock.now_ns() / MS, device="srf02", value=100, unit="cm"))
+    return trace.events, lines, got, rig.faults["srf02"].injected
+
+
+def wrong_last(lines, value=137):
+    last = lines[-1]
+    return [*lines[:-1], reading(last.t_ns / MS, device="srf02", value=value, unit="cm")]
+
+
+@pytest.mark.parametrize(
+    ("fault", "at"),
+    [
+        ("truncate", 1),  # a reply cut short: its byte was paired with the version probe's reply
+        ("noise", 2),  # a garbled command byte: the device's parser saw another frame
+        ("reopen", 1),  # a lost command byte: the probe's 1-byte version reply read as a range ("bytes 0600")
+        ("reset", 1),  # a lost byte and a power-up device
+        ("drop", 1),
+        ("duplicate", 1),
+        ("delay", 1),
+        ("corrupt", 1),
+    ],
+)
+def test_every_serial_fault_pairs_replies_with_their_requests(fault, at):
+    """A reply after a fault is judged by the request it answers: the correct line (100 cm)
+    gives no finding, a wrong one (137) a finding on the device's latest value. Before the
+    fault-aware pairing, truncate, noise, reopen and reset gave false findings here."""
+    evs, lines, got, injected = faulty_srf02_run([{"fault": fault, "at": at}])
+    assert lines and injected >= 1
+    assert rd.check_readings(evs, lines) == [], fault
+    (f,) = rd.check_readings(evs, wrong_last(lines))
+    assert f.evidence["device_value"] == {"range": 100} and "137" in f.message
+    if fault == "corrupt":
+        # no checksum: the driver returned the flipped value, and that line is found wrong
+        assert got[0] != 100
+        assert rd.check_readings(evs, [reading(lines[0].t_ns / MS, device="srf02", value=got[0], unit="cm")])
+
+
+def fault_note(t_ms, fault, reply, reply_no, **fields):
+    fields = {"fault": fault, "injected": True, "target": "srf02", "reply": reply, "reply_no": reply_no, **fields}
+    return {"t_ns": int(t_ms * MS), "port": "srf02", "kind": "fault", "why": fault, **fields}
+
+
+def test_a_dropped_version_reply_is_not_taken_for_the_next_range():
+    """Drop: the 1-byte version reply never reached the host; the next range reply is the range."""
+    evs = [
+        ser(0, "host>dev", [0, 0x5D]),  # get version (SRF02-CMD-5)
+        fault_note(1, "drop", "06", 1, byte=0),
+        *srf02_serial_trace([120], start_ms=10),
+    ]
+    assert rd.check_readings(evs, [reading(85, device="srf02", value=120, unit="cm")]) == []
+    assert rd.check_readings(evs, [reading(85, device="srf02", value=6, unit="cm")])
+
+
+def test_a_delayed_reply_counts_when_it_arrives_and_does_not_shift_the_others():
+    """Delay: the version reply is held back past the range reply; each is paired with its request."""
+    evs = [
+        ser(0, "host>dev", [0, 0x5D]),
+        fault_note(1, "delay", "06", 1, delay_ns=150 * MS),
+        *srf02_serial_trace([120], start_ms=10),
+        ser(151, "dev>host", [6]),
+    ]
+    assert rd.check_readings(evs, [reading(85, device="srf02", value=120, unit="cm")]) == []
+    assert rd.check_readings(evs, [reading(160, device="srf02", value=120, unit="cm")]) == []
+    assert rd.check_readings(evs, [reading(85, device="srf02", value=6, unit="cm")])
+
+
+def test_a_truncated_reply_presents_nothing_and_a_duplicate_is_undone():
+    """Truncate: the host got 1 of 2 bytes: no value it could have known; the last one counts.
+    Duplicate: the wire had 3 bytes; the reply as meant counts and the next pairs right."""
+    evs = [
+        *srf02_serial_trace([120]),
+        ser(100, "host>dev", [0, 0x51]),
+        ser(170, "host>dev", [0, 0x5E]),
+        fault_note(172, "truncate", "0096", 2, keep=1),
+        ser(172, "dev>host", [0]),
+        ser(200, "host>dev", [0, 0x51]),
+        ser(270, "host>dev", [0, 0x5E]),
+        fault_note(272, "duplicate", "00a0", 3, byte=1),
+        ser(272, "dev>host", [0, 0xA0, 0xA0]),
+        *srf02_serial_trace([170], start_ms=300),
+    ]
+    assert rd.check_readings(evs, [reading(180, device="srf02", value=120, unit="cm")]) == []
+    assert rd.check_readings(evs, [reading(180, device="srf02", value=150, unit="cm")])  # never got it
+    ok = [reading(280, device="srf02", value=160, unit="cm"), reading(380, device="srf02", value=170, unit="cm")]
+    assert rd.check_readings(evs, ok) == []
+
+
+def test_i2c_faults_a_lost_write_and_unknowable_reads():
+    """I2C: a ``drop``ped pointer write leaves the pointer (the read is from where it was); a read
+    under ``truncate``/``duplicate``/``busy``/``reset`` presents nothing, so the earlier value counts."""
+
+    def i2c(t_ms, *msgs):
+        return {"t_ns": int(t_ms * MS), "port": "i2c", "kind": "i2c", "addr": 0x70, "msgs": list(msgs), "ack": True}
+
+    def note(t_ms, fault, **fields):
+        return {"t_ns": int(t_ms * MS), "port": "i2c", "kind": "fault", "injected": True, "fault": fault} | fields
+
+    base = [i2c(0, {"op": "w", "data": "0051"}), i2c(70, {"op": "w", "data": "02"}, {"op": "r", "data": "0102"})]
+    for fault in ("truncate", "duplicate", "busy", "reset"):
+        evs = [*base, i2c(170, {"op": "w", "data": "02"}, {"op": "r", "data": "01ff"}), note(170, fault, length=2)]
+        assert rd.check_readings(evs, [reading(175, device="srf02", value=0x0102, unit="cm")]) == [], fault
+        assert rd.check_readings(evs, [reading(175, device="srf02", value=0x01FF, unit="cm")]), fault
+    lost = [
+        *base,
+        i2c(170, {"op": "w", "data": "00"}, {"op": "r", "data": "0103"}),
+        note(170, "drop", why="write of 00 acknowledged but lost"),
+    ]
+    # the pointer stayed at 4 after the read of 2-3 (no wrap here): not a range read
+    assert rd.check_readings(lost, [reading(175, device="srf02", value=0x0102, unit="cm")]) == []
+
+
+@given(
+    schedule=st.lists(
+        st.fixed_dictionaries(
+            {
+                "fault": st.sampled_from(["drop", "duplicate", "delay", "truncate", "noise", "reopen", "reset"]),
+                "at": st.integers(1, 8),
+            }
+        ),
+        min_size=1,
+        max_size=3,
+    )
+)
+@settings(max_examples=examples(15), deadline=None)
+def test_any_serial_fault_schedule_gives_no_false_finding(schedule):
+    """Whatever the faults, a DUT that prints what its careful driver got (and the driver got
+    100 cm every time) has no finding; a line that says 137 has one."""
+    evs, lines, got, _ = faulty_srf02_run(schedule)
+    assume(lines and all(g == 100 for g in got))
+    assert rd.check_readings(evs, lines) == []
+    assert len(rd.check_readings(evs, wrong_last(lines))) == 1
