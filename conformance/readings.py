@@ -343,12 +343,28 @@ def _serial_replies(
     yield from close_notes()
 
 
+def _srf02_answering(events: Sequence[Event], port: str) -> set[int] | None:
+    """The bus addresses the trace shows answering (the emulator's ``src``/``device``
+    ``srf02@N``); None when it does not say (a capture of real hardware): then every frame
+    counts. A frame to another address (a ``noise``-garbled address byte) gets no reply."""
+    found: set[int] = set()
+    for ev in events:
+        if ev["port"] == port:
+            name = ev.get("src") or ev.get("device")
+            if isinstance(name, str) and name.startswith("srf02@") and name[6:].isdigit():
+                found.add(int(name[6:]))
+    return found or None
+
+
 def _srf02_serial(events: Sequence[Event], port: str) -> Iterator[Presented]:
     parser = [srf02.SerialCommandParser()]
     unit: dict[int, str] = {}
+    answering = _srf02_answering(events, port)
 
     def requests(data: bytes) -> Iterator[tuple[int, Any]]:
         for addr, cmd in parser[0].feed(data):
+            if answering is not None and addr not in answering:
+                continue
             ranging = srf02.RANGING.get(cmd)
             if ranging is not None:
                 unit[addr] = ranging.unit

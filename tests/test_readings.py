@@ -18,6 +18,7 @@ from emulators.clock import VirtualClock
 from emulators.rig import build_rig
 from emulators.trace import Trace
 from tests.examples_budget import examples
+from tests.trace_builder import TraceBuilder
 
 MS = 1_000_000
 UNIT_CMD = {"inch": 0x50, "cm": 0x51, "us": 0x52}  # SRF02-CMD-1
@@ -495,3 +496,19 @@ def test_any_serial_fault_schedule_gives_no_false_finding(schedule):
     assume(lines and all(g == 100 for g in got))
     assert rd.check_readings(evs, lines) == []
     assert len(rd.check_readings(evs, wrong_last(lines))) == 1
+
+
+def test_a_frame_noise_sent_to_another_address_expects_no_reply():
+    """Noise turned the address byte 00 into 6a (the fuzz campaign's case): the device at
+    address 0 (``src`` srf02@0) ignores that frame, so the next version reply (06) is not a
+    range; the range after it is."""
+    b = TraceBuilder()
+    b.host(0, "srf02", "0054")
+    b.note(MS, "srf02", "fault", fault="noise", injected=True, target="srf02", why="noise")
+    b.events[-1] |= {"dir": "host>dev", "value": 0, "got": 0x6A}
+    b.host(300 * MS, "srf02", "005d").dev(302 * MS, "srf02", "06")
+    b.host(310 * MS, "srf02", "0054").dev(380 * MS, "srf02", "0064")
+    lines = [reading(385, device="srf02", value=100, unit="cm")]
+    assert rd.check_readings(b.events, lines) == []
+    (f,) = rd.check_readings(b.events, [reading(385, device="srf02", value=1536, unit="cm")])
+    assert f.evidence["bytes"] == "0064"
