@@ -261,30 +261,55 @@ class _Replies:
             self.first_t = None
 
 
+def _byte_ns(line: Any) -> int:
+    """One frame's time on the wire for a ``line`` like "9600 8N2" (start, data, parity, stop bits)."""
+    try:
+        baud, frame = str(line).split()
+        bits = 1 + int(frame[0]) + (frame[1] != "N") + float(frame[2:])
+        return max(1, int(bits * 1_000_000_000 / int(baud)))
+    except (ValueError, IndexError, ZeroDivisionError):
+        return 11 * 1_000_000_000 // 9600  # SRF02-LINK: 9600 8N2
+
+
+REPLY_SLACK_NS = 5_000_000  # a reply's request may be logged up to this much later than its bytes' time
+
+
 class _Received:
     """The bytes the device received, from the host's bytes and the faults on them: a ``lost``
-    byte never arrived, a ``noise`` byte arrived as ``got``; a ``reset`` starts the device
-    over. Bytes wait here until a fault could no longer apply to them (the next device-side
-    event), so a fault noted after its byte's ``host>dev`` event still finds it."""
+    byte never arrived, a ``noise`` byte arrived as ``got``. Each host byte waits here with
+    the time it arrives (one frame after the one before, from its ``line``) until that time
+    has passed, so a fault noted at a byte's arrival finds that byte, not an earlier equal one."""
 
     def __init__(self) -> None:
-        self.pending = bytearray()
+        self.pending: list[tuple[int, int]] = []  # (arrival t, byte)
+        self.free_ns = 0  # when the line is free for the next host byte
+
+    def host(self, ev: Event, data: bytes) -> None:
+        frame = _byte_ns(ev.get("line"))
+        t = max(int(ev["t_ns"]), self.free_ns)
+        for b in data:
+            t += frame
+            self.pending.append((t, b))
+        self.free_ns = t
 
     def fault(self, ev: Event) -> tuple[bytes, bytes | None]:
-        """(the bytes before the faulted one, what the device got for it: None when lost)."""
-        value = ev.get("value")
-        at = self.pending.find(bytes([value])) if isinstance(value, int) and 0 <= value < 256 else -1
-        if at < 0:
-            before, self.pending = bytes(self.pending), bytearray()
-            got = None if ev.get("lost") else ev.get("got")
-            return before, (bytes([got]) if isinstance(got, int) and 0 <= got < 256 else None)
-        before = bytes(self.pending[:at])
-        del self.pending[: at + 1]
+        """(the bytes that arrived before the faulted one, what the device got for it: None when lost)."""
+        value, t = ev.get("value"), int(ev["t_ns"])
         got = None if ev.get("lost") else ev.get("got", value)
+        matches = [i for i, (_, b) in enumerate(self.pending) if b == value]
+        if not matches:
+            before = self.take(t)
+        else:
+            at = min(matches, key=lambda i: abs(self.pending[i][0] - t))
+            before = bytes(b for _, b in self.pending[:at])
+            del self.pending[: at + 1]
         return before, (bytes([got]) if isinstance(got, int) and 0 <= got < 256 else None)
 
-    def take(self) -> bytes:
-        out, self.pending = bytes(self.pending), bytearray()
+    def take(self, t_ns: int | None = None) -> bytes:
+        """The bytes that have arrived by ``t_ns`` (all of them without a time)."""
+        n = len(self.pending) if t_ns is None else sum(1 for a, _ in self.pending if a <= t_ns)
+        out = bytes(b for _, b in self.pending[:n])
+        del self.pending[:n]
         return out
 
 
@@ -328,7 +353,7 @@ def _serial_replies(
             elif "reply" in ev:
                 if notes and notes[0].get("reply_no") != ev.get("reply_no"):
                     yield from close_notes()
-                deliver(received.take())
+                deliver(received.take(int(ev["t_ns"]) + REPLY_SLACK_NS))
                 notes.append(ev)
             continue
         if kind != "serial":
@@ -336,11 +361,12 @@ def _serial_replies(
         yield from close_notes()
         data = bytes.fromhex(ev["data"])
         if ev["dir"] == "host>dev":
-            received.pending += data
+            received.host(ev, data)
             continue
-        deliver(received.take())
+        deliver(received.take(int(ev["t_ns"]) + REPLY_SLACK_NS))
         yield from replies.feed(ev["t_ns"], data)
     yield from close_notes()
+    deliver(received.take())
 
 
 def _srf02_answering(events: Sequence[Event], port: str) -> set[int] | None:

@@ -512,3 +512,26 @@ def test_a_frame_noise_sent_to_another_address_expects_no_reply():
     assert rd.check_readings(b.events, lines) == []
     (f,) = rd.check_readings(b.events, [reading(385, device="srf02", value=1536, unit="cm")])
     assert f.evidence["bytes"] == "0064"
+
+
+def test_a_host_fault_applies_to_the_byte_arriving_at_its_time():
+    """The campaign's ``noise at #4, reset``: a fault names its byte by value; an equal byte
+    sent 200 ms before (long arrived, no reply since) is not it. Bytes arrive one 8N2 frame
+    (1.146 ms at 9600 baud) after another."""
+    b = TraceBuilder()
+
+    def host_fault(t_ns, fault, value, **fields):
+        b.note(t_ns, "srf02", "fault", fault=fault, injected=True, target="srf02", why=fault)
+        b.events[-1] |= {"dir": "host>dev", "value": value, **fields}
+
+    b.host(0, "srf02", "0054", line="9600 8N2")
+    host_fault(1_146_000, "reset", 0, lost=True)  # the device starts over and gets 54
+    b.host(300 * MS, "srf02", "005d", line="9600 8N2")  # (54, 00): 5d waits
+    b.host(500 * MS, "srf02", "00", line="9600 8N2")
+    host_fault(501_146_000, "noise", 0, got=0xAD)  # (5d, ad): not for address 0
+    b.host(600 * MS, "srf02", "005d", line="9600 8N2")
+    host_fault(602_292_000, "reset", 0x5D, lost=True)  # 00 arrived, then the glitch
+    b.host(900 * MS, "srf02", "0054", line="9600 8N2").dev(967 * MS, "srf02", "0064")
+    assert rd.check_readings(b.events, [reading(970, device="srf02", value=100, unit="cm")]) == []
+    (f,) = rd.check_readings(b.events, [reading(970, device="srf02", value=25600, unit="cm")])
+    assert f.evidence["bytes"] == "0064"
