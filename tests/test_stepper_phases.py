@@ -53,6 +53,7 @@ class Reference:
 
     def __init__(self) -> None:
         self.position, self.last, self.pins = 0, None, 0
+        self.travel = 0  # half steps followed so far: the most the rotor can still owe
 
     def change(self, t: int, pins: int) -> None:
         if pins == self.pins:
@@ -66,6 +67,7 @@ class Reference:
         if self.last is not None and t - self.last < SPEC.min_interval_ns:
             return
         self.position += d if d < 4 else d - 8
+        self.travel += d if d < 4 else 8 - d
         self.last = t
 
 
@@ -83,7 +85,9 @@ class StepperMachine(RuleBasedStateMachine):
     @invariant()
     def same_position_and_settled_angle(self) -> None:
         assert self.model.position == self.ref.position
-        settled = self.t + 4 * SPEC.move_ns
+        # the rotor turns move_ns a half step from where it is (STEP-DEC-2), so changes that come
+        # before it arrived leave a backlog; it has settled once it could have made every step
+        settled = self.t + (self.ref.travel + 1) * SPEC.move_ns
         assert self.model.shaft_angle_deg(settled) == self.ref.position * 360 / SPEC.half_steps_per_rev
 
 
