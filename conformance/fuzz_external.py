@@ -79,19 +79,13 @@ def severity(finding: dict[str, Any]) -> str:
     return str(finding.get("severity") or "error")
 
 
-def readings_findings(
-    events: Sequence[dict[str, Any]], lines: Sequence[tuple[int, str]]
-) -> list[dict[str, Any]] | None:
+def readings_findings(events: Sequence[dict[str, Any]], lines: Sequence[tuple[int, str]]) -> list[dict[str, Any]]:
     """The readings criterion: each ``{"device": "srf02", "value": 123, "unit": "cm"}`` line
     the program printed (``lines``: (rig time it was seen, text)), judged against what the
     device presented by ``sonarhil conform``'s `conformance.readings` (`parse_reading`,
-    `check_readings`). That module comes with the conformance command; an install without it
-    has no readings criterion, and this returns None (the run's details then say the
-    criterion was off) rather than guessing what a device presented."""
-    try:
-        from conformance import readings as rd  # type: ignore[attr-defined,unused-ignore]
-    except ImportError:
-        return None
+    `check_readings`), which undoes the injected faults."""
+    from conformance import readings as rd
+
     parsed, findings = [], []
     for lineno, (t_ns, text) in enumerate(lines, 1):
         try:
@@ -164,8 +158,8 @@ class ExternalTarget:
         events = _events(trace_path, reasons)
         reasons += rule_reasons(events, detail)
         judged = readings_findings(events, lines)
-        detail["readings"] = {"lines": len(lines), "checked": judged is not None}
-        for f in judged or []:
+        detail["readings"] = {"lines": len(lines), "checked": True}
+        for f in judged:
             if severity(f) == "error":
                 reasons.append(f"reading: {f.get('message', f)}")
         return Outcome(
