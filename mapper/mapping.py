@@ -399,31 +399,82 @@ class OccupancyGrid:
         self._cos_half = math.cos(math.radians(config.beam_half_deg))
 
     def _update(self, ox, oy, axis_deg, radius, r_occ) -> None:
-        """One reading: free up to radius (exclusive of the arc), occupied arc at r_occ (or None)."""
+        """One reading: free up to radius (exclusive of the arc), occupied arc at r_occ (or None).
+
+        Only the cells of the cone's row spans are evaluated (see ``_cone_cells``), in float64
+        with the same expressions as a whole-window evaluation except the distance, taken as
+        sqrt(dx*dx + dy*dy) (within an ulp of np.hypot, five times cheaper): a cell's increment
+        can differ from the whole-window one only by float32 rounding, or where a distance is
+        within an ulp of a range bound. tests/test_mapper_grid_fast.py keeps the whole-window
+        version as reference and checks the log-odds and the maps against it.
+        """
         cfg = self.config
         tol = max(cfg.occ_tol_cm, 0.75 * self.canvas.cell_cm)
         win = self.canvas.window(*_sector_box(ox, oy, radius, axis_deg, cfg.beam_half_deg))
         if win is None:
             return
-        x, y = self.canvas.grid_xy(*win)
+        cells = self._cone_cells(win, ox, oy, axis_deg, radius)
+        if cells is None:
+            return
+        flat, x, y = cells
         dx, dy = x - ox, y - oy
-        d = np.hypot(dx, dy)
+        d = np.sqrt(dx * dx + dy * dy)  # within an ulp of np.hypot, at a fifth of its cost
         ux, uy = unit(axis_deg)
         along = dx * ux + dy * uy
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cosang = np.where(d > 0, along / d, 1.0)
+        cosang = np.divide(along, d, out=np.ones_like(d), where=d > 0)
         w = np.clip((cosang - self._cos_half) / (1.0 - self._cos_half), 0.0, 1.0)
-        inc = np.zeros(d.shape, dtype=np.float32)
         if r_occ is None:
-            free = (d <= radius) & (w > 0)
+            inc = np.where((d <= radius) & (w > 0), cfg.l_free * w, 0.0)
         else:
             free = (d < r_occ - tol) & (w > 0)
             occ = (np.abs(d - r_occ) <= tol) & (d <= radius) & (w > 0)
-            inc[occ] = (cfg.l_occ * w[occ] ** cfg.occ_power).astype(np.float32)
-        inc[free] = (cfg.l_free * w[free]).astype(np.float32)
-        view = self.logodds[win]
-        view += inc
-        np.clip(view, cfg.l_min, cfg.l_max, out=view)
+            inc = np.where(free, cfg.l_free * w, np.where(occ, cfg.l_occ * w**cfg.occ_power, 0.0))
+        inc = inc.astype(np.float32)
+        grid = self.logodds.reshape(-1)  # a view: logodds is C-contiguous
+        vals = grid[flat]
+        vals += inc
+        np.clip(vals, cfg.l_min, cfg.l_max, out=vals)
+        grid[flat] = vals
+
+    def _cone_cells(self, win, ox, oy, axis_deg, radius):
+        """Flat indices and centres (x, y) of the window's cells that may lie in the cone.
+
+        Per window row, the x-range of the closed sector (disc of ``radius`` cut by the two edge
+        rays; convex since the half-angle is <= 60 deg) widened by one cell each side, so any
+        cell the cone model could touch (w > 0 and d <= radius, up to rounding) is in it.
+        None when no cell is.
+        """
+        cv, half = self.canvas, self.config.beam_half_deg
+        c = cv.cell_cm
+        rows = np.arange(win[0].start, win[0].stop)
+        dy = (cv.centre - rows) * c - oy
+        rad = radius + c
+        s = np.sqrt(np.maximum(rad * rad - dy * dy, 0.0))
+        lo, hi = -s, s  # dx bounds from the disc
+        keep = np.abs(dy) <= rad
+        for e_x, e_y, sign in (*unit(axis_deg - half), 1.0), (*unit(axis_deg + half), -1.0):
+            # inside edge e (left edge: cross(e, p) >= 0; right edge: cross(p, e) >= 0): a*dx + b >= 0
+            a, b = -sign * e_y, sign * e_x * dy
+            if abs(a) < 1e-12:
+                keep &= b >= -c
+                continue
+            t = -b / a
+            if a > 0:
+                lo = np.maximum(lo, t - c)
+            else:
+                hi = np.minimum(hi, t + c)
+        c_lo = np.maximum(np.ceil((ox + lo) / c) + cv.centre, win[1].start).astype(np.int64)
+        c_hi = np.minimum(np.floor((ox + hi) / c) + cv.centre + 1, win[1].stop).astype(np.int64)
+        lens = np.where(keep, np.maximum(c_hi - c_lo, 0), 0)
+        n = int(lens.sum())
+        if n == 0:
+            return None
+        starts = np.cumsum(lens) - lens
+        rr = np.repeat(rows, lens)
+        cc = np.arange(n) + np.repeat(c_lo - starts, lens)
+        x = (cc - cv.centre) * c
+        y = (cv.centre - rr) * c
+        return rr * cv.n + cc, x, y
 
     def integrate(self, sweep: Sweep, pose: Pose) -> None:
         cfg = self.config
