@@ -8,7 +8,7 @@
    pure-Python baseline written here: the same model, cell by cell, over the same windows.
    The baseline's result is checked against the shipped one, so the ratio compares equal
    work; both are timed on the same sweeps with a fresh map per pass. Beside it, the
-   shipped integration alone (one map, every sweep of the tour), in ms per sweep. The
+   shipped integration alone (one map, every sweep of the tour), in ms per sweep, best of 5. The
    sweeps are the default run's own (real ranges, real poses).
 3. The arcs method: integration throughput (its free-space grid plus storing the readings)
    and the time to build its wall and corner hypotheses from all the sweeps, which it does
@@ -180,11 +180,13 @@ def main() -> int:
             fast, _ = rate(shipped, bsw, bpo, 1.0)
             base_fn = baseline_grid if method == "grid" else baseline_paper
             slow, ref = rate(lambda sw, po: base_fn(canvas, sw, po), bsw, bpo, 0.0)
-            m = OccupancyGrid(canvas) if method == "grid" else PaperMap(canvas, keep_plots=False)
-            t_int = time.perf_counter()
-            for sw, po in zip(sweeps, poses):  # integration alone: one map, every sweep of the tour
-                m.integrate(sw, po)
-            per_sweep_ms = (time.perf_counter() - t_int) / len(sweeps) * 1000
+            per_sweep_ms = math.inf
+            for _ in range(5):  # integration alone: one map, every sweep of the tour; best of 5 (a loaded machine)
+                m = OccupancyGrid(canvas) if method == "grid" else PaperMap(canvas, keep_plots=False)
+                t_int = time.perf_counter()
+                for sw, po in zip(sweeps, poses):
+                    m.integrate(sw, po)
+                per_sweep_ms = min(per_sweep_ms, (time.perf_counter() - t_int) / len(sweeps) * 1000)
             check = shipped(bsw, bpo)
             got = check.logodds if method == "grid" else check.free_layer
             ok = (
@@ -195,7 +197,7 @@ def main() -> int:
             print(
                 f"{method:5s} {cell:g} cm cells ({canvas.n}x{canvas.n}): numpy {fast:9.1f} sweeps/s, "
                 f"per-cell Python {slow:8.3f} sweeps/s (both on {n_base} sweeps) -> x{fast / slow:,.0f}; "
-                f"integration alone {per_sweep_ms:.2f} ms per sweep (target <= 1 ms)"
+                f"integration alone {per_sweep_ms:.2f} ms per sweep, best of 5 (target <= 1 ms)"
                 f"  [same map: {'yes' if ok else 'NO'}]"
             )
             if not ok:

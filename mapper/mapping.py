@@ -401,80 +401,39 @@ class OccupancyGrid:
     def _update(self, ox, oy, axis_deg, radius, r_occ) -> None:
         """One reading: free up to radius (exclusive of the arc), occupied arc at r_occ (or None).
 
-        Only the cells of the cone's row spans are evaluated (see ``_cone_cells``), in float64
-        with the same expressions as a whole-window evaluation except the distance, taken as
-        sqrt(dx*dx + dy*dy) (within an ulp of np.hypot, five times cheaper): a cell's increment
-        can differ from the whole-window one only by float32 rounding, or where a distance is
-        within an ulp of a range bound. tests/test_mapper_grid_fast.py keeps the whole-window
-        version as reference and checks the log-odds and the maps against it.
+        Every cell of the cone's bounding box, in float64, in as few whole-window passes as the
+        model allows (issue 14): sqrt(dx*dx + dy*dy) for np.hypot (within an ulp, five times
+        cheaper), the cone test as cos > cos(half) (the same as w > 0), np.where for masked
+        stores, the origin cell fixed up alone. tests/test_mapper_grid_fast.py keeps the former
+        version as reference: equal log-odds (within 1e-5: a float32 rounding of an increment,
+        or a distance within an ulp of a range bound) and identical occupied/free maps.
         """
-        cfg = self.config
-        tol = max(cfg.occ_tol_cm, 0.75 * self.canvas.cell_cm)
-        win = self.canvas.window(*_sector_box(ox, oy, radius, axis_deg, cfg.beam_half_deg))
+        cfg, cv = self.config, self.canvas
+        tol = max(cfg.occ_tol_cm, 0.75 * cv.cell_cm)
+        win = cv.window(*_sector_box(ox, oy, radius, axis_deg, cfg.beam_half_deg))
         if win is None:
             return
-        cells = self._cone_cells(win, ox, oy, axis_deg, radius)
-        if cells is None:
-            return
-        flat, x, y = cells
+        x, y = cv.grid_xy(*win)
         dx, dy = x - ox, y - oy
-        d = np.sqrt(dx * dx + dy * dy)  # within an ulp of np.hypot, at a fifth of its cost
+        d = np.sqrt(dx * dx + dy * dy)
         ux, uy = unit(axis_deg)
-        along = dx * ux + dy * uy
-        cosang = np.divide(along, d, out=np.ones_like(d), where=d > 0)
-        w = np.clip((cosang - self._cos_half) / (1.0 - self._cos_half), 0.0, 1.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cosang = (dx * ux + dy * uy) / d
+        at_x, at_y = np.flatnonzero(dx == 0), np.flatnonzero(dy == 0)
+        if at_x.size and at_y.size:  # the sonar sits on this cell's centre: on the axis by convention
+            cosang[at_y[0], at_x[0]] = 1.0
+        ch = self._cos_half
+        w = np.minimum((cosang - ch) / (1.0 - ch), 1.0)  # only read inside the cone, where it is > 0
+        cone = cosang > ch
         if r_occ is None:
-            inc = np.where((d <= radius) & (w > 0), cfg.l_free * w, 0.0)
+            inc = np.where(cone & (d <= radius), cfg.l_free * w, 0.0)
         else:
-            free = (d < r_occ - tol) & (w > 0)
-            occ = (np.abs(d - r_occ) <= tol) & (d <= radius) & (w > 0)
-            inc = np.where(free, cfg.l_free * w, np.where(occ, cfg.l_occ * w**cfg.occ_power, 0.0))
-        inc = inc.astype(np.float32)
-        grid = self.logodds.reshape(-1)  # a view: logodds is C-contiguous
-        vals = grid[flat]
-        vals += inc
-        np.clip(vals, cfg.l_min, cfg.l_max, out=vals)
-        grid[flat] = vals
-
-    def _cone_cells(self, win, ox, oy, axis_deg, radius):
-        """Flat indices and centres (x, y) of the window's cells that may lie in the cone.
-
-        Per window row, the x-range of the closed sector (disc of ``radius`` cut by the two edge
-        rays; convex since the half-angle is <= 60 deg) widened by one cell each side, so any
-        cell the cone model could touch (w > 0 and d <= radius, up to rounding) is in it.
-        None when no cell is.
-        """
-        cv, half = self.canvas, self.config.beam_half_deg
-        c = cv.cell_cm
-        rows = np.arange(win[0].start, win[0].stop)
-        dy = (cv.centre - rows) * c - oy
-        rad = radius + c
-        s = np.sqrt(np.maximum(rad * rad - dy * dy, 0.0))
-        lo, hi = -s, s  # dx bounds from the disc
-        keep = np.abs(dy) <= rad
-        for e_x, e_y, sign in (*unit(axis_deg - half), 1.0), (*unit(axis_deg + half), -1.0):
-            # inside edge e (left edge: cross(e, p) >= 0; right edge: cross(p, e) >= 0): a*dx + b >= 0
-            a, b = -sign * e_y, sign * e_x * dy
-            if abs(a) < 1e-12:
-                keep &= b >= -c
-                continue
-            t = -b / a
-            if a > 0:
-                lo = np.maximum(lo, t - c)
-            else:
-                hi = np.minimum(hi, t + c)
-        c_lo = np.maximum(np.ceil((ox + lo) / c) + cv.centre, win[1].start).astype(np.int64)
-        c_hi = np.minimum(np.floor((ox + hi) / c) + cv.centre + 1, win[1].stop).astype(np.int64)
-        lens = np.where(keep, np.maximum(c_hi - c_lo, 0), 0)
-        n = int(lens.sum())
-        if n == 0:
-            return None
-        starts = np.cumsum(lens) - lens
-        rr = np.repeat(rows, lens)
-        cc = np.arange(n) + np.repeat(c_lo - starts, lens)
-        x = (cc - cv.centre) * c
-        y = (cv.centre - rr) * c
-        return rr * cv.n + cc, x, y
+            occ = cone & (np.abs(d - r_occ) <= tol) & (d <= radius)
+            inc = np.where(occ, cfg.l_occ * w**cfg.occ_power, 0.0)
+            inc = np.where(cone & (d < r_occ - tol), cfg.l_free * w, inc)  # free wins, as before
+        view = self.logodds[win]
+        view += inc.astype(np.float32)
+        np.clip(view, cfg.l_min, cfg.l_max, out=view)
 
     def integrate(self, sweep: Sweep, pose: Pose) -> None:
         cfg = self.config

@@ -1,6 +1,6 @@
-"""The grid's row-span update against the whole-window update it replaced (issue 14).
+"""The grid's leaner update against the whole-window update it replaced (issue 14).
 
-``OccupancyGrid._update`` evaluates the cone model only on the cells of the cone's row spans,
+``OccupancyGrid._update`` evaluates the cone model in fewer whole-window passes,
 with sqrt(dx*dx + dy*dy) for np.hypot. ``reference_update`` below is the previous version, kept
 verbatim: every cell of the cone's bounding box, in float64 with np.hypot. The contract
 checked: the log-odds agree within ``ATOL`` (a float32 rounding step of an increment, or a cell
