@@ -63,6 +63,7 @@ def assert_same(ref: OccupancyGrid, got: OccupancyGrid) -> None:
 
 
 coord = st.floats(-450.0, 450.0, allow_nan=False)
+range_cm = st.one_of(st.just(0.0), st.floats(0.0, 420.0))  # 0 and > max_cm: no echo
 
 
 @settings(max_examples=examples(120), deadline=None)
@@ -72,7 +73,7 @@ coord = st.floats(-450.0, 450.0, allow_nan=False)
     x=coord,
     y=coord,
     theta=st.floats(-720.0, 720.0),
-    readings=st.lists(st.tuples(st.one_of(st.just(0.0), st.floats(0.0, 420.0)), st.floats(0.0, 360.0)), min_size=3, max_size=6),
+    readings=st.lists(st.tuples(range_cm, st.floats(0.0, 360.0)), min_size=3, max_size=6),
     min_cm=st.sampled_from([0.0, 15.0]),
     policy=st.sampled_from(["skip", "occupied"]),
 )
