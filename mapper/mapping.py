@@ -399,30 +399,40 @@ class OccupancyGrid:
         self._cos_half = math.cos(math.radians(config.beam_half_deg))
 
     def _update(self, ox, oy, axis_deg, radius, r_occ) -> None:
-        """One reading: free up to radius (exclusive of the arc), occupied arc at r_occ (or None)."""
-        cfg = self.config
-        tol = max(cfg.occ_tol_cm, 0.75 * self.canvas.cell_cm)
-        win = self.canvas.window(*_sector_box(ox, oy, radius, axis_deg, cfg.beam_half_deg))
+        """One reading: free up to radius (exclusive of the arc), occupied arc at r_occ (or None).
+
+        Every cell of the cone's bounding box, in float64, in as few whole-window passes as the
+        model allows (issue 14): sqrt(dx*dx + dy*dy) for np.hypot (within an ulp, five times
+        cheaper), the cone test as cos > cos(half) (the same as w > 0), np.where for masked
+        stores, the origin cell fixed up alone. tests/test_mapper_grid_fast.py keeps the former
+        version as reference: equal log-odds (within 1e-5: a float32 rounding of an increment,
+        or a distance within an ulp of a range bound) and identical occupied/free maps.
+        """
+        cfg, cv = self.config, self.canvas
+        tol = max(cfg.occ_tol_cm, 0.75 * cv.cell_cm)
+        win = cv.window(*_sector_box(ox, oy, radius, axis_deg, cfg.beam_half_deg))
         if win is None:
             return
-        x, y = self.canvas.grid_xy(*win)
+        x, y = cv.grid_xy(*win)
         dx, dy = x - ox, y - oy
-        d = np.hypot(dx, dy)
+        d = np.sqrt(dx * dx + dy * dy)
         ux, uy = unit(axis_deg)
-        along = dx * ux + dy * uy
         with np.errstate(invalid="ignore", divide="ignore"):
-            cosang = np.where(d > 0, along / d, 1.0)
-        w = np.clip((cosang - self._cos_half) / (1.0 - self._cos_half), 0.0, 1.0)
-        inc = np.zeros(d.shape, dtype=np.float32)
+            cosang = (dx * ux + dy * uy) / d
+        at_x, at_y = np.flatnonzero(dx == 0), np.flatnonzero(dy == 0)
+        if at_x.size and at_y.size:  # the sonar sits on this cell's centre: on the axis by convention
+            cosang[at_y[0], at_x[0]] = 1.0
+        ch = self._cos_half
+        w = np.minimum((cosang - ch) / (1.0 - ch), 1.0)  # only read inside the cone, where it is > 0
+        cone = cosang > ch
         if r_occ is None:
-            free = (d <= radius) & (w > 0)
+            inc = np.where(cone & (d <= radius), cfg.l_free * w, 0.0)
         else:
-            free = (d < r_occ - tol) & (w > 0)
-            occ = (np.abs(d - r_occ) <= tol) & (d <= radius) & (w > 0)
-            inc[occ] = (cfg.l_occ * w[occ] ** cfg.occ_power).astype(np.float32)
-        inc[free] = (cfg.l_free * w[free]).astype(np.float32)
+            occ = cone & (np.abs(d - r_occ) <= tol) & (d <= radius)
+            inc = np.where(occ, cfg.l_occ * w**cfg.occ_power, 0.0)
+            inc = np.where(cone & (d < r_occ - tol), cfg.l_free * w, inc)  # free wins, as before
         view = self.logodds[win]
-        view += inc
+        view += inc.astype(np.float32)
         np.clip(view, cfg.l_min, cfg.l_max, out=view)
 
     def integrate(self, sweep: Sweep, pose: Pose) -> None:
