@@ -23,7 +23,7 @@ from emulators.clock import RealClock, VirtualClock
 from emulators.ports import protocol_sonarhil
 from emulators.ports.smbus import VirtualSMBus
 from emulators.ports.spidev import VirtualSpiDev
-from emulators.rig import build_rig
+from emulators.rig import Rig, build_rig
 from emulators.trace import Trace
 from emulators.world.scenario import Scenario
 from emulators.world.world import World
@@ -188,14 +188,20 @@ class MissionSession:
         fields): walls and obstacles (N x 4, world cm), the true pose at each sweep, the
         sonar's true mount offset, the calibration turns, whether the CMPS03 accepted a
         calibration (the emulated module's state)."""
-        sm = self.scenario.sonar_mount
-        return {
-            "walls": self.world.truth_walls(),
-            "stop_poses": list(self.observer.stop_poses),
-            "sonar_offset_cm": (sm.x_cm, sm.y_cm),
-            "turns": list(self.observer.turns),
-            "compass_calibrated": bool(self.rig.devices["cmps03"].calibrated),
-        }
+        return mission_truth(self.scenario, self.world, self.observer, self.rig)
+
+
+def mission_truth(scenario: Scenario, world: World, observer: TraceObserver, rig: Rig) -> dict[str, Any]:
+    """`MissionSession.truth` for any session with a world, an observer and a rig with a
+    CMPS03 (the firmware mission's too)."""
+    sm = scenario.sonar_mount
+    return {
+        "walls": world.truth_walls(),
+        "stop_poses": list(observer.stop_poses),
+        "sonar_offset_cm": (sm.x_cm, sm.y_cm),
+        "turns": list(observer.turns),
+        "compass_calibrated": bool(rig.devices["cmps03"].calibrated),
+    }
 
 
 def robot_mounts(scenario: Scenario) -> dict[str, tuple[float, float, float]]:

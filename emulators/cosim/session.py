@@ -133,14 +133,9 @@ class FirmwareMission(FirmwareSession):
         self.observer = TraceObserver(self.world, self.trace)
 
     def truth(self) -> dict[str, Any]:
-        sm = self.scenario.sonar_mount
-        return {
-            "walls": self.world.truth_walls(),
-            "stop_poses": list(self.observer.stop_poses),
-            "sonar_offset_cm": (sm.x_cm, sm.y_cm),
-            "turns": list(self.observer.turns),
-            "compass_calibrated": bool(self.rig.devices["cmps03"].calibrated),
-        }
+        from emulators.session import mission_truth
+
+        return mission_truth(self.scenario, self.world, self.observer, self.rig)
 
     def close(self) -> None:
         self.ports.spi.close()
