@@ -267,19 +267,25 @@ def accuracy(
     }
 
 
+def disc_map(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float) -> np.ndarray:
+    """The cells within ``radius_cm`` of any centre (the stops' sensing reach, the
+    `stop_discs` baseline)."""
+    free = np.zeros(canvas.shape, dtype=bool)
+    for cx, cy in centres:
+        win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
+        if win is None:
+            continue
+        x, y = canvas.grid_xy(*win)
+        free[win] |= np.hypot(x - cx, y - cy) <= radius_cm
+    return free
+
+
 @functools.lru_cache(maxsize=8)
 def _coverage_total(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: float, tol_cm: float) -> int:
     """Visible truth-free cells over the whole canvas (only cells within range of a stop).
     Depends on the truth alone, so it is cached: a run scores two maps against one truth."""
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
-    cand = np.zeros(canvas.shape, dtype=bool)
-    for ox, oy in origins:
-        win = canvas.window(ox - max_cm, ox + max_cm, oy - max_cm, oy + max_cm)
-        if win is None:
-            continue
-        x, y = canvas.grid_xy(*win)
-        cand[win] |= np.hypot(x - ox, y - oy) <= max_cm
-    r, c = np.nonzero(cand)
+    r, c = np.nonzero(disc_map(canvas, origins, max_cm))
     x, y = canvas.centre_xy(r, c)
     keep = distance_to_segments(x, y, seg) > tol_cm
     return int(_visible_any(origins, x[keep], y[keep], seg, max_cm).sum())

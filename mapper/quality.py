@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from mapper.evaluation import _visible_any, distance_to_segments, sample_segments
+from mapper.evaluation import _visible_any, disc_map, distance_to_segments, sample_segments
 from mapper.mapping import Canvas, rotate
 
 CAP_CM = 100.0  # distances are capped here for the mean and p90 (no skeleton at all: every distance is the cap)
@@ -283,17 +283,6 @@ def shoebox_map(canvas: Canvas, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray
     occupied[win] = shell
     free[win] = ~out & ~shell
     return occupied, free
-
-
-def disc_map(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float) -> np.ndarray:
-    free = np.zeros(canvas.shape, dtype=bool)
-    for cx, cy in centres:
-        win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
-        if win is None:
-            continue
-        x, y = canvas.grid_xy(*win)
-        free[win] |= np.hypot(x - cx, y - cy) <= radius_cm
-    return free
 
 
 def baselines(qt: QualityTruth, stops_xy: Sequence[tuple[float, float]]) -> dict[str, dict[str, Any]]:
