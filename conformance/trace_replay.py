@@ -22,7 +22,7 @@ from emulators.clock import VirtualClock
 from emulators.ports.spidev import VirtualSpiDev
 from emulators.rig import Rig
 from emulators.trace import Trace
-from protocol.trace import read_trace
+from protocol.trace import file_errors_named, read_trace
 from protocol.uart import LineConfig
 
 SETTLE_NS = 1_000_000_000  # after the last request: replies still due (a ranging, a send-back)
@@ -65,12 +65,9 @@ def _feed(rig: Rig, clock: VirtualClock, trace: Trace, ev: dict[str, Any], spi: 
 def against_emulator(path: str, bench: Bench, *, trace_path: str | None = None, tolerance_ns: int = 1_000_000) -> int:
     """Feed ``path``'s host side into ``bench``'s models; print the comparison; 0 same, 1 not."""
     try:
-        recorded = read_trace(path)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such trace file") from None
-    except IsADirectoryError:
-        raise ValueError(f"{path}: is a directory, not a trace file") from None
-    except (OSError, ValueError) as exc:
+        with file_errors_named(path):
+            recorded = read_trace(path)
+    except ValueError as exc:  # a format error, a non-ASCII file, or file_errors_named's own (re-named once)
         why = str(exc).removeprefix(f"{path}: ")  # read_trace names the file in some messages
         raise ValueError(f"{path}: {why}") from None
     clock = VirtualClock()

@@ -26,6 +26,7 @@ SIGKILL loses at most the last moments of a run; the reader tolerates a torn las
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -41,6 +42,20 @@ DIRS = ("host>dev", "dev>host")
 
 class TraceFormatError(ValueError):
     """A trace file that is not a sonarhil trace, or a line that is not an event."""
+
+
+@contextlib.contextmanager
+def file_errors_named(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Turn the errors of opening or reading the trace file at ``path`` into one ValueError
+    that names the file once (what every command that reads a trace prints)."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such trace file") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a directory, not a trace file") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror or exc}") from None
 
 
 def dumps(obj: dict[str, Any]) -> str:

@@ -16,7 +16,7 @@ from typing import Any
 from xml.sax.saxutils import escape, quoteattr
 
 from conformance.rules import RULES, SEVERITIES, SEVERITY_RANK, Finding, check_trace
-from protocol.trace import TraceFile, TraceFormatError, read_trace
+from protocol.trace import TraceFile, TraceFormatError, file_errors_named, read_trace
 from sonarhil.options import HelpFormatter
 
 DESCRIPTION = """\
@@ -75,14 +75,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _read(path: str) -> TraceFile:
     """The trace at ``path``; every problem a ValueError naming the file once."""
-    try:
+    with file_errors_named(path):
         raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such trace file") from None
-    except IsADirectoryError:
-        raise ValueError(f"{path}: is a directory, not a trace file") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read: {exc.strerror or exc}") from None
     try:
         text = raw.decode("ascii")
     except UnicodeDecodeError as exc:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from conformance.trace_diff import Item, diff_items, items_by_port, report
 from protocol.describe import Describer, hex_summary
-from protocol.trace import TraceFormatError
+from protocol.trace import TraceFormatError, file_errors_named
 from protocol.trace_stream import TraceStream
 from sonarhil.options import HelpFormatter
 from sonarhil.replay import add_parser as add_replay
@@ -59,11 +59,8 @@ def time_ns(text: str) -> int:
 def open_trace(path: str) -> TraceStream:
     """A trace stream, every problem a ValueError naming the file (exit 2)."""
     try:
-        return TraceStream(path)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such trace file") from None
-    except IsADirectoryError:
-        raise ValueError(f"{path}: is a directory, not a trace file") from None
+        with file_errors_named(path):
+            return TraceStream(path)
     except TraceFormatError as exc:
         raise ValueError(f"{path}: {exc}") from None
 
