@@ -1,13 +1,19 @@
 """The trace writer shared by all ports of a rig; the format is `protocol.trace`'s.
 
-Lines are encoded by one kept JSON encoder (`line_of`: the same bytes as
-`protocol.trace.dumps(event(...))`; a hand-built line was measured slower than the C
-encoder) and written to a buffered
-file that is flushed at most `FLUSH_INTERVAL_S` after an event (a daemon timer), at
-`flush`/`close`, at interpreter exit (atexit, also after an uncaught KeyboardInterrupt:
-SIGINT) and on SIGTERM (a handler installed while a trace file is open and SIGTERM has its
-default action: it flushes every open trace, then dies of SIGTERM as before). A SIGKILL
-(or a crash of the interpreter) loses what was not yet flushed: at most the last
+A line is ``protocol.trace.dumps(event(...))`` byte for byte (`line_of`; tests/test_speed_trace.py).
+Most of a run's events repeat one another except for their time (86 k lines of the default run
+have 1.7 k distinct bodies: the same mouse polls and Tic requests), so a line's body after its
+``t_ns`` is kept by the event's port, kind, field names, values and value types, and a repeat
+costs one dict look-up and one integer formatting instead of a dict build and a JSON encoding
+(measured per event kind in bench/bench_trace.py). Only values whose text is fixed by their
+type and equality are kept (int, str, bytes, bool, None: not floats, where 0.0 == -0.0, nor
+containers); the rest goes through the JSON encoder each time.
+
+Lines are written to a buffered file that is flushed at most `FLUSH_INTERVAL_S` after an
+event (a daemon timer), at `flush`/`close`, at interpreter exit (atexit, also after an uncaught
+KeyboardInterrupt: SIGINT) and on SIGTERM (a handler installed while a trace file is open and
+SIGTERM has its default action: it flushes every open trace, then dies of SIGTERM as before). A
+SIGKILL (or a crash of the interpreter) loses what was not yet flushed: at most the last
 `FLUSH_INTERVAL_S` of wall time of events, or what the file's buffer held; the file may then
 end in a torn line, which the reader (`protocol.trace.read_trace`) reports as ``torn_tail``
 and leaves out.
@@ -17,10 +23,12 @@ from __future__ import annotations
 
 import atexit
 import json
+import json.encoder
 import os
 import signal
 import threading
 import weakref
+from collections.abc import Callable
 from typing import IO, Any
 
 from protocol.trace import dumps, event, header
@@ -29,15 +37,73 @@ FLUSH_INTERVAL_S = 0.25  # a trace file is at most this far behind its events (w
 FILE_BUFFER = 1 << 16
 _OPEN: weakref.WeakSet[Trace] = weakref.WeakSet()  # traces with a file, for atexit and SIGTERM
 _SIGTERM_INSTALLED = False
-# `protocol.trace.dumps` makes a new encoder per call; one kept encoder with the same
-# settings (the C encoder) writes the same text
-_ENCODE = json.JSONEncoder(separators=(",", ":"), ensure_ascii=True).encode
+
+
+def _kept_encoder() -> Callable[[dict[str, Any]], str]:
+    """`protocol.trace.dumps` as one C encoder made once: ``json.dumps`` (and
+    `JSONEncoder.encode`) build a new one per call, which was half the cost of a line. The same
+    settings, so the same text; without the circular-reference check (events are flat kwargs:
+    a cycle would raise RecursionError, not ValueError; a check would share state between the
+    ports' threads)."""
+    settings = json.JSONEncoder(separators=(",", ":"), ensure_ascii=True)
+    make = json.encoder.c_make_encoder
+    if make is None:  # pragma: no cover - an interpreter without the C accelerator
+        return settings.encode
+    chunks = make(None, settings.default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, True)
+
+    def encode(obj: dict[str, Any]) -> str:
+        return "".join(chunks(obj, 0))
+
+    return encode
+
+
+_ENCODE = _kept_encoder()
+# value types whose JSON text is a function of the value alone among equal values of the type
+_KEPT_TYPES = frozenset((int, str, bytes, bool, type(None)))
+BODIES_KEPT = 4096  # distinct bodies remembered per shape (cleared when full: a fuzz run's random bytes)
+# (port, kind, field names) -> {(values, their types): the line after its t_ns}; None: a shape
+# whose values are not kept (a float, a list of i2c messages, a field named t_ns)
+_BODIES: dict[tuple[str, ...], dict[tuple[Any, ...], str] | None] = {}
+
+
+def _line(t_ns: int, port: str, kind: str, fields: dict[str, Any]) -> str:
+    """`line_of` with its newline; a repeated body is looked up, not encoded."""
+    t_ns = int(t_ns)
+    shape = (port, kind, *fields)
+    bodies = _BODIES.get(shape)
+    if bodies is not None:
+        values = fields.values()
+        try:  # the types are part of the key: 1 == True == 1.0 but their texts differ
+            body = bodies.get((*values, *map(type, values)))
+        except TypeError:  # an unhashable value: the shape is dropped below
+            body = None
+        if body is not None:
+            return '{"t_ns":%d' % t_ns + body
+    line = _ENCODE(event(t_ns, port, kind, fields)) + "\n"
+    _keep(shape, fields, line[len('{"t_ns":%d' % t_ns) :])
+    return line
+
+
+def _keep(shape: tuple[str, ...], fields: dict[str, Any], body: str) -> None:
+    """Remember a new body of ``shape`` if its values' texts are fixed by equality and type."""
+    bodies = _BODIES.get(shape)
+    if bodies is None:
+        if shape in _BODIES:
+            return
+        bodies = _BODIES[shape] = {}
+    values = fields.values()
+    if "t_ns" in fields or not _KEPT_TYPES.issuperset(map(type, values)):
+        _BODIES[shape] = None
+    else:
+        if len(bodies) >= BODIES_KEPT:
+            bodies.clear()
+        bodies[(*values, *map(type, values))] = body
 
 
 def line_of(t_ns: int, port: str, kind: str, fields: dict[str, Any]) -> str:
     """One event's trace line (no newline): ``dumps(event(t_ns, port, kind, fields))``,
     byte for byte (tests/test_speed_trace.py)."""
-    return _ENCODE(event(t_ns, port, kind, fields))
+    return _line(t_ns, port, kind, fields)[:-1]
 
 
 def flush_open_traces() -> None:
@@ -127,17 +193,18 @@ class Trace:
         if self.events is None:
             if self._file is None:
                 return None
-            text = line_of(t_ns, port, kind, fields) + "\n"
+            text = _line(t_ns, port, kind, fields)
             with self._lock:
                 if self._file is not None:
                     self._file.write(text)
                     self._dirty = True
             return None
         ev = event(t_ns, port, kind, fields)
+        text = _line(t_ns, port, kind, fields) if self._file is not None else ""
         with self._lock:
             self.events.append(ev)
             if self._file is not None:
-                self._file.write(_ENCODE(ev) + "\n")
+                self._file.write(text)
                 self._dirty = True
         return ev
 
