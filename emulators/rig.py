@@ -59,7 +59,6 @@ from emulators.devices.cmps03 import CMPS03, CMPS03Config
 from emulators.devices.sources import ConstantVelocity, FixedHeading, FixedTarget
 from emulators.devices.srf02 import SRF02I2C, SRF02Config, SRF02Serial
 from emulators.devices.tic import TicController, TicI2C, TicSerial
-from emulators.faults import apply_to_rig as apply_faults
 from emulators.ports.serial_port import SerialEndpoint
 from emulators.trace import Trace
 
@@ -225,7 +224,10 @@ def build_rig(
         rig.devices["adns3080"] = mouse
         rig.spi_devices["adns3080"] = mouse
 
-    rig.faults = apply_faults(rig, opts.faults)
+    if opts.faults:  # emulators.faults only when asked for: a plain run never imports it
+        from emulators.faults import apply_to_rig
+
+        rig.faults = apply_to_rig(rig, opts.faults)
     rig.description = {
         "serial": {n: {"line": ep.line.device.describe(), **ep.description} for n, ep in rig.serial_endpoints.items()},
         "i2c": [f"{a:#04x}" for a in rig.i2c_bus.addresses()],

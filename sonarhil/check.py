@@ -48,7 +48,6 @@ SHOWN_PER_RULE = 20
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "check",
-        help="check a recorded trace against the conformance rules (exit 1 on findings at --fail-on)",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

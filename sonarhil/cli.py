@@ -1,6 +1,11 @@
 """`sonarhil` entry point. Each subcommand is a module here with ``add_parser(subparsers)`` and
 ``run(args) -> int``; `main` turns a refused input (ValueError, OSError) into one line and exit 2,
-and any other exception into one line too (the traceback with SONARHIL_DEBUG=1)."""
+and any other exception into one line too (the traceback with SONARHIL_DEBUG=1).
+
+`main` imports only the module of the command on its command line: importing them all (the
+emulators, numpy, the conformance rules) took most of a ``sonarhil --help``. The others are
+listed by their one-line `SUMMARIES`, kept here for that reason; a command without a summary
+is imported to be listed."""
 
 from __future__ import annotations
 
@@ -8,10 +13,11 @@ import argparse
 import importlib
 import os
 import sys
-import traceback
 
-from sonarhil import __version__
-from sonarhil.options import HelpFormatter
+from collections.abc import Sequence
+from typing import Any
+
+from sonarhil.help_format import HelpFormatter
 
 # subcommand name -> module in this package; the order is the order of the help
 SUBCOMMANDS = {
@@ -24,6 +30,18 @@ SUBCOMMANDS = {
     "trace": "trace",
     "selftest": "selftest_cmd",
     "fuzz": "fuzz",
+}
+# each command's line in `sonarhil --help` (its parser's ``help``), so that listing needs no import
+SUMMARIES = {
+    "run": "tour a scenario through the emulated devices, map it and score the map (the main job)",
+    "serve": "serve the emulated devices on ptys, /dev/i2c-N and spidev for your programs, until Ctrl-C",
+    "exec": "run one program against the emulated devices and exit with its status",
+    "check": "check a recorded trace against the conformance rules (exit 1 on findings at --fail-on)",
+    "conform": "run a program against the emulators and judge it: every rule, its readings, one report",
+    "golden": "check the golden traces in traces/ against fresh recordings, or re-record them",
+    "trace": "show, diff, export (VCD), import and replay recorded traces",
+    "selftest": "the datasheet checks on the emulators and, given ports, on real parts",
+    "fuzz": "fault campaigns: find the smallest fault schedule that breaks a program, and replay it",
 }
 
 DESCRIPTION = """\
@@ -48,15 +66,53 @@ exec exits with the program's own status.
 Set SONARHIL_DEBUG=1 to see the traceback behind an error."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _Commands(argparse._SubParsersAction):
+    """The subcommands' action: a command's parser gets its `SUMMARIES` line as its ``help``."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        if name in SUMMARIES:
+            kwargs.setdefault("help", SUMMARIES[name])
+        return super().add_parser(name, **kwargs)
+
+
+class _Version(argparse.Action):
+    """``--version`` as argparse's, the version looked up only when asked for."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, default=argparse.SUPPRESS, nargs=0, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any) -> None:
+        from sonarhil import version
+
+        formatter = parser._get_formatter()
+        formatter.add_text(f"{parser.prog} {version()}")
+        parser._print_message(formatter.format_help(), sys.stdout)
+        parser.exit()
+
+
+def build_parser(command: str | None = "") -> argparse.ArgumentParser:
+    """The whole parser (every command's module imported), or with ``command`` (a name, or None
+    for none) only that command's: the others are listed, by their summary, with no options."""
     parser = argparse.ArgumentParser(
         prog="sonarhil", description=DESCRIPTION, epilog=EPILOG, formatter_class=HelpFormatter
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND")
-    for module in SUBCOMMANDS.values():
-        importlib.import_module(f"sonarhil.{module}").add_parser(sub)
+    parser.add_argument("--version", action=_Version, help="show program's version number and exit")
+    sub = parser.add_subparsers(
+        dest="command", required=True, title="commands", metavar="COMMAND", action=_Commands
+    )
+    for name, module in SUBCOMMANDS.items():
+        if command in ("", name) or name not in SUMMARIES:
+            importlib.import_module(f"sonarhil.{module}").add_parser(sub)
+        else:
+            sub.add_parser(name, add_help=False)
     return parser
+
+
+def command_of(argv: Sequence[str]) -> str | None:
+    """The command a command line names: its first word that is not an option (the top level
+    has only -h and --version, which take no value), if it is a command."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in SUBCOMMANDS else None
 
 
 def _one_line(text: str) -> str:
@@ -75,7 +131,8 @@ def _debug() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(command_of(argv)).parse_args(argv)
     prefix = f"sonarhil {args.command}: error:"
     try:
         return int(args.func(args) or 0)
@@ -88,11 +145,15 @@ def main(argv: list[str] | None = None) -> int:
         return 141  # 128 + SIGPIPE, the shell's status for a writer whose reader closed
     except (ValueError, OSError) as exc:
         if _debug():
+            import traceback
+
             traceback.print_exc()
         print(f"{prefix} {describe_error(exc) or type(exc).__name__}", file=sys.stderr)
         return 2
     except Exception as exc:
         if _debug():
+            import traceback
+
             traceback.print_exc()
             hint = ""
         else:

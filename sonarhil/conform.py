@@ -75,7 +75,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "conform",
         usage="%(prog)s [-h] [--bench FILE] [--scenario NAME|PATH | --target-cm CM] [--junit FILE] [--json FILE] "
         "[--fail-on error|warning] [--timeout S] -- CMD [ARGS...]",
-        help="run a program against the emulators and judge it: every rule, its readings, one report",
         description=DESCRIPTION + WORLD_HELP + "\n" + BENCH_HELP,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

@@ -109,7 +109,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "exec",
         usage="%(prog)s [-h] [--bench FILE] [--trace FILE] [--seed N] [--target-cm CM | --scenario NAME|PATH] "
         "-- CMD [ARGS...]",
-        help="run one program against the emulated devices and exit with its status",
         description=DESCRIPTION + WORLD_HELP + "\n" + BENCH_HELP,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

@@ -91,7 +91,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         usage="%(prog)s [-h] [--device DEV] [--faults KIND,...] [--seconds N | --runs N] [--seed N] "
         "[--bench FILE] [--out DIR] [--firmware FILE.ihx]\n            "
         "[--workers N | --cluster ADDRESS] [--replay FILE] [-- CMD ARGS...]",
-        help="fault campaigns: find the smallest fault schedule that breaks a program, and replay it",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

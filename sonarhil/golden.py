@@ -38,7 +38,6 @@ examples:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "golden",
-        help="check the golden traces in traces/ against fresh recordings, or re-record them",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

@@ -16,6 +16,7 @@ from pathlib import Path
 import msgspec
 
 from emulators.config import MAX_STOPS, BenchFile, ScenarioFile
+from sonarhil.help_format import HelpFormatter as HelpFormatter  # what the subcommands import
 
 
 def _bounds(model: type[msgspec.Struct], name: str) -> tuple[float, float]:
@@ -71,13 +72,6 @@ seed = bounded_int(SEED_MIN, SEED_MAX, " (as seed in a scenario or bench file)")
 target_cm = bounded_float(TARGET_MIN_CM, TARGET_MAX_CM, " (as target_cm in a bench file)")
 cell_cm = bounded_float(CELL_MIN_CM, CELL_MAX_CM)
 stops = bounded_int(STOPS_MIN, STOPS_MAX)
-
-
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Descriptions and epilogs as written (paragraphs, example blocks); options in a wider column."""
-
-    def __init__(self, prog: str) -> None:
-        super().__init__(prog, max_help_position=30, width=100)
 
 
 BENCH_HELP = f"""\

@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 from emulators.clock import NS_PER_S
-from emulators.cosim.session import firmware_mission
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import Scenario, load_scenario
 from mapper.evaluation import MissionTruth, accuracy, evaluate_mission, write_outputs
@@ -46,6 +45,14 @@ from mapper.mission import SRF02_MAX_CM, MissionConfig, MissionInterrupted, Miss
 from sonarhil import options
 from sonarhil.options import HelpFormatter
 from sonarhil.run_outputs import RunDirectory, interrupted_report, interrupts_as_keyboard_interrupt, signals_deferred
+
+
+def _firmware_session(path: str) -> Any:
+    """--firmware's session class (a missing file: refused); the co-simulation (ucsim, the
+    robot link) is imported only for it."""
+    from emulators.cosim.session import firmware_mission
+
+    return firmware_mission(path)
 
 
 def _prepare_out(out: str) -> Path:
@@ -128,7 +135,6 @@ examples:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "run",
-        help="tour a scenario through the emulated devices, map it and score the map (the main job)",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,
@@ -285,9 +291,7 @@ def run(args: argparse.Namespace) -> int:
         localization=args.localization,
     )
     outdir = _prepare_out(args.out or str(default_out(scenario.name, args.method)))
-    session_cls = (
-        MissionSession if args.firmware is None else firmware_mission(args.firmware)
-    )  # a missing file: refused
+    session_cls = MissionSession if args.firmware is None else _firmware_session(args.firmware)
     outputs = RunDirectory(outdir)
     outputs.clear()  # an earlier run's files go before this run writes any
     with interrupts_as_keyboard_interrupt():

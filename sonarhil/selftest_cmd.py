@@ -44,7 +44,6 @@ examples:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "selftest",
-        help="the datasheet checks on the emulators and, given ports, on real parts",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

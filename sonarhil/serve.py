@@ -56,7 +56,6 @@ a bench.toml that puts one SRF02 on the I2C bus at 0xE0 and drops 5% of the Tic'
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "serve",
-        help="serve the emulated devices on ptys, /dev/i2c-N and spidev for your programs, until Ctrl-C",
         description=DESCRIPTION + WORLD_HELP + "\n" + BENCH_HELP,
         epilog=EPILOG,
         formatter_class=HelpFormatter,

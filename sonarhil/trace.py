@@ -366,7 +366,6 @@ VERBS: list[Callable[[argparse._SubParsersAction], None]] = [_add_show, _add_dif
 def add_parser(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "trace",
-        help="show, diff, export (VCD), import and replay recorded traces",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=HelpFormatter,
