@@ -38,8 +38,18 @@ COMPONENTS = [  # (label, path fragments of the modules whose own time counts)
     ("trace writer (JSON)", ("emulators/trace", "protocol/trace", "json/")),
     ("virtual clock", ("emulators/clock",)),
     ("host drivers (mapper/drivers)", ("mapper/drivers",)),
-    ("mapping + evaluation + render", ("mapper/mapping", "mapper/evaluation", "mapper/render", "mapper/local")),
+    ("mission + acquisition (orchestration)", ("mapper/mission", "mapper/acquisition", "mapper/clock")),
+    (
+        "mapping + evaluation + render",
+        ("mapper/mapping", "mapper/evaluation", "mapper/render", "mapper/local", "mapper/quality", "PIL/"),
+    ),
+    ("imports (finding, compiling, running modules)", ("<frozen importlib", "importlib/")),
+    ("start-up and the rest of ours (cli, session, rig, world)", ("/sonarhil/", "/emulators/", "/mapper/")),
 ]
+# code whose own time is its callers' (by the time each caller spent in it): Python's
+# built-ins, the standard library and numpy, the codecs in protocol/ (a model's or a driver's
+# work), dataclass-generated methods (``<string>``)
+SHARED = ("~", "<string>", "/lib/python3", "site-packages/numpy", "/protocol/")
 PHASES = [
     ("mouse polling while driving/turning (Acquisition._track)", "acquisition.py", "_track"),
     ("Tic wait_settled (sweeps)", "drivers/tic.py", "wait_settled"),
@@ -78,19 +88,52 @@ def profile(out: Path, exact: bool) -> pstats.Stats:
     return pstats.Stats(prof)
 
 
+def _own_component(file: str) -> str | None:
+    """The component whose own time a function of ``file`` is; None: its callers' (`SHARED`)."""
+    f = file.replace("\\", "/")
+    for label, frags in COMPONENTS[:-1]:
+        if any(fr in f for fr in frags):
+            return label
+    if f.startswith(SHARED[:2]) or any(fr in f for fr in SHARED[2:]):
+        return None
+    last_label, last_frags = COMPONENTS[-1]
+    return last_label if any(fr in f for fr in last_frags) else "other"
+
+
+def _components_of(raw: dict, func: tuple, memo: dict, active: set) -> dict[str, float]:
+    """Shares (summing to 1) of the components ``func``'s own time belongs to: its own, or
+    for shared code its callers', weighted by the time each caller spent in it."""
+    if func in memo:
+        return memo[func]
+    own = _own_component(func[0])
+    if own is not None:
+        return memo.setdefault(func, {own: 1.0})
+    callers = raw[func][4]
+    weight = sum(edge[2] for edge in callers.values())
+    if func in active or not callers or weight <= 0:
+        return {"other": 1.0}  # a cycle of shared code, or called only from the top
+    active.add(func)
+    shares: dict[str, float] = {}
+    for caller, edge in callers.items():
+        if caller not in raw:
+            continue
+        for label, part in _components_of(raw, caller, memo, active).items():
+            shares[label] = shares.get(label, 0.0) + part * edge[2] / weight
+    active.discard(func)
+    return memo.setdefault(func, shares or {"other": 1.0})
+
+
 def breakdown(stats: pstats.Stats) -> tuple[float, dict[str, float], dict[str, float]]:
+    """cProfile's own time by component (shared code counted as its callers', so "other" is
+    what no component calls: the top level) and inclusive time by phase."""
     raw = stats.stats  # type: ignore[attr-defined]
     total = sum(tt for (_, _, tt, _, _) in raw.values())
     comp = {label: 0.0 for label, _ in COMPONENTS}
     comp["other"] = 0.0
-    for (file, _, _), (_, _, tt, _, _) in raw.items():
-        f = file.replace("\\", "/")
-        for label, frags in COMPONENTS:
-            if any(fr in f for fr in frags):
-                comp[label] += tt
-                break
-        else:
-            comp["other"] += tt
+    memo: dict = {}
+    for func, (_, _, tt, _, _) in raw.items():
+        for label, part in _components_of(raw, func, memo, set()).items():
+            comp[label] += tt * part
     phase = {}
     for label, file_frag, func in PHASES:
         phase[label] = sum(ct for (f, _, fn), (_, _, _, ct, _) in raw.items() if file_frag in f and fn == func)

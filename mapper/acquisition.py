@@ -205,33 +205,49 @@ class Acquisition:
         return turns
 
     def _track(self, start: Callable[[int], int], tail_ns: int, data: MoveData) -> MoveData:
+        """Poll the mouse every ``mouse_poll_ns`` (the compass and the keep-alive at their own
+        periods) until ``tail_ns`` after the motion ends. The loop runs 35 k times in a default
+        run, so what it reads each poll is looked up once; the counters live in locals and are
+        stored back however the loop ends (an interrupted tour keeps what it tracked)."""
         cfg = self.config
-        clock = self.clock
-        self.mouse.burst()  # counts from the sweep (should be none) stay out of the move
-        t0 = clock.now_ns()
+        now_ns, sleep_ns = self.clock.now_ns, self.clock.sleep_ns
+        burst = self.mouse.burst
+        burst()  # counts from the sweep (should be none) stay out of the move
+        t0 = now_ns()
         end = int(start(t0))
         data.t_start_ns, data.t_end_ns = t0, end
-        next_compass = t0 + cfg.compass_poll_ns
-        next_alive = t0 + cfg.keepalive_ns
+        poll_ns, compass_ns, alive_ns = cfg.mouse_poll_ns, cfg.compass_poll_ns, cfg.keepalive_ns
+        next_compass = t0 + compass_ns
+        next_alive = t0 + alive_ns
+        last = end + tail_ns
+        add_poll, add_squal = data.polls.append, data.squals.append
+        overflows, min_squal, low_polls = data.overflows, data.min_squal, data.low_squal_polls
         tick = t0
-        while True:
-            tick += cfg.mouse_poll_ns
-            now = clock.now_ns()
-            if tick > now:
-                clock.sleep_ns(tick - now)
-            dx, dy, squal, ovf = self.mouse.burst()
-            now = clock.now_ns()
-            data.polls.append((now, int(dx), int(dy)))
-            data.overflows += int(bool(ovf))
-            data.min_squal = min(data.min_squal, int(squal))
-            data.low_squal_polls += int(squal) < LOW_SQUAL
-            data.squals.append(int(squal))
-            if now >= next_compass:
-                data.compass.append((now, float(self.compass.bearing_deg())))
-                next_compass += cfg.compass_poll_ns
-            if now >= next_alive and self.axis is not None:
-                self.axis.keepalive()
-                next_alive += cfg.keepalive_ns
-            if now > end + tail_ns:
-                break
+        try:
+            while True:
+                tick += poll_ns
+                now = now_ns()
+                if tick > now:
+                    sleep_ns(tick - now)
+                dx, dy, squal, ovf = burst()
+                now = now_ns()
+                add_poll((now, int(dx), int(dy)))
+                squal = int(squal)
+                if ovf:
+                    overflows += 1
+                if squal < min_squal:
+                    min_squal = squal
+                if squal < LOW_SQUAL:
+                    low_polls += 1
+                add_squal(squal)
+                if now >= next_compass:
+                    data.compass.append((now, float(self.compass.bearing_deg())))
+                    next_compass += compass_ns
+                if now >= next_alive and self.axis is not None:
+                    self.axis.keepalive()
+                    next_alive += alive_ns
+                if now > last:
+                    break
+        finally:
+            data.overflows, data.min_squal, data.low_squal_polls = overflows, min_squal, low_polls
         return data

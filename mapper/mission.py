@@ -27,7 +27,6 @@ from mapper.acquisition import Acquisition, AcquisitionConfig, MoveData, StopDat
 from mapper.clock import HostClock
 from mapper.drivers.adns3080 import ADNS3080Driver
 from mapper.drivers.cmps03 import CMPS03Driver
-from mapper.drivers.robot_link import RobotLinkDriver
 from mapper.drivers.srf02 import SRF02SerialDriver
 from mapper.drivers.tic import StepperAxis, TicSerialDriver
 from mapper.localization import DeadReckoning, MouseMount
@@ -180,6 +179,8 @@ def run_mission(
     mouse = ADNS3080Driver(ports.spi, clock)
     robot = getattr(ports, "robot", None)  # firmware in the loop: the robot sweeps itself
     if robot is not None:
+        from mapper.drivers.robot_link import RobotLinkDriver  # the firmware's link: only for its missions
+
         acq = Acquisition(None, None, compass, mouse, clock, cfg, sweeper=RobotLinkDriver(robot))
     else:
         ranger = SRF02SerialDriver(ports.srf02, clock, address=0)
