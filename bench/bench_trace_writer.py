@@ -96,8 +96,12 @@ def main() -> int:
         groups: dict[tuple[str, str], list[Emit]] = defaultdict(list)
         for e in emits:
             groups[(e[1], e[2])].append(e)
-        print(f"trace writer, {len(emits):,} events of a {args.stops}-stop default run, CPU time, best of {args.repeat}:")
-        rows = [("all events", emits)] + [(f"{p} {k}", g) for (p, k), g in sorted(groups.items(), key=lambda i: -len(i[1]))]
+        print(
+            f"trace writer, {len(emits):,} events of a {args.stops}-stop default run, CPU time, best of {args.repeat}:"
+        )
+        rows = [("all events", emits)] + [
+            (f"{p} {k}", g) for (p, k), g in sorted(groups.items(), key=lambda i: -len(i[1]))
+        ]
         for label, group in rows:
             old = best(EncoderTrace, group, tmp / "old.jsonl", args.repeat)
             new = best(Trace, group, tmp / "new.jsonl", args.repeat)

@@ -46,7 +46,7 @@ def _kept_encoder() -> Callable[[dict[str, Any]], str]:
     a cycle would raise RecursionError, not ValueError; a check would share state between the
     ports' threads)."""
     settings = json.JSONEncoder(separators=(",", ":"), ensure_ascii=True)
-    make = json.encoder.c_make_encoder
+    make = getattr(json.encoder, "c_make_encoder", None)  # not in typeshed: _json's Encoder, or None
     if make is None:  # pragma: no cover - an interpreter without the C accelerator
         return settings.encode
     chunks = make(None, settings.default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, True)
@@ -78,9 +78,9 @@ def _line(t_ns: int, port: str, kind: str, fields: dict[str, Any]) -> str:
         except TypeError:  # an unhashable value: the shape is dropped below
             body = None
         if body is not None:
-            return '{"t_ns":%d' % t_ns + body
+            return f'{{"t_ns":{t_ns}{body}'
     line = _ENCODE(event(t_ns, port, kind, fields)) + "\n"
-    _keep(shape, fields, line[len('{"t_ns":%d' % t_ns) :])
+    _keep(shape, fields, line[len(f'{{"t_ns":{t_ns}') :])
     return line
 
 

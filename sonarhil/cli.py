@@ -13,7 +13,6 @@ import argparse
 import importlib
 import os
 import sys
-
 from collections.abc import Sequence
 from typing import Any
 
@@ -97,9 +96,7 @@ def build_parser(command: str | None = "") -> argparse.ArgumentParser:
         prog="sonarhil", description=DESCRIPTION, epilog=EPILOG, formatter_class=HelpFormatter
     )
     parser.add_argument("--version", action=_Version, help="show program's version number and exit")
-    sub = parser.add_subparsers(
-        dest="command", required=True, title="commands", metavar="COMMAND", action=_Commands
-    )
+    sub = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND", action=_Commands)
     for name, module in SUBCOMMANDS.items():
         if command in ("", name) or name not in SUMMARIES:
             importlib.import_module(f"sonarhil.{module}").add_parser(sub)

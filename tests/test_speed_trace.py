@@ -1,15 +1,20 @@
 """The buffered trace writer (emulators/trace.py): the same lines as `protocol.trace`'s
-encoder, flushed on a timer, at close and on SIGTERM; a torn tail stays readable."""
+encoder (also when a line's body is a kept one), flushed on a timer, at close and on SIGTERM;
+a torn tail stays readable."""
 
 from __future__ import annotations
 
+import enum
 import io
+import json
+import math
 import os
 import signal
 import subprocess
 import sys
 import time
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,10 +23,10 @@ from protocol.trace import dumps, event, read_trace
 from tests.examples_budget import examples
 
 scalars = st.one_of(
-    st.integers(-(1 << 70), 1 << 70),
+    st.integers(-(1 << 200), 1 << 200),
     st.booleans(),
     st.none(),
-    st.floats(allow_nan=False),
+    st.floats(),  # NaN and the infinities too: json writes NaN, Infinity, -Infinity
     st.text(max_size=8),
 )
 nested = st.recursive(scalars, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner))
@@ -33,6 +38,95 @@ keys = st.sampled_from(["dir", "data", "why", "t_ns", "port", "kind", "é", 'q"'
 @given(st.integers(0, 1 << 63), st.text(max_size=6), st.text(max_size=6), st.dictionaries(keys | st.text(), values))
 def test_line_of_is_dumps_of_event(t_ns, port, kind, fields):
     assert T.line_of(t_ns, port, kind, fields) == dumps(event(t_ns, port, kind, fields))
+
+
+class Level(enum.IntEnum):
+    LOW = 0
+    HIGH = 1
+
+
+class Tag(str):
+    pass
+
+
+# values that are equal but are written differently (1 == True == Level.HIGH, 0.0 == -0.0,
+# 1 == 1.0, b"\x01" == bytearray(b"\x01")): a kept body must never be served for the wrong one.
+# One pool a test: a shape that once holds a value whose type is not kept is never kept again,
+# so a pool of kept types only (ints, bools, None, str, bytes) tests the kept bodies
+KEPT_CONFUSABLE = [0, 1, -1, True, False, None, "x", "1", "", "\u00e9", 'q"\\', 1 << 64, b"", b"\x01", b"1"]
+OTHER_CONFUSABLE = [0, 1, 0.0, -0.0, 1.0, math.nan, math.inf, -math.inf, 1e300, Level.HIGH, Tag("x"), "x"]
+CONTAINERS = [bytearray(b"\x01"), [1], [True], {"op": "w", "data": "01"}, (1, 2), b"\x01"]
+KINDS = ["serial", "line", "i2c", "spi", "gpio", "ignored", "violation", "fault", "collision", "truth"]
+FIELD_NAMES = ["dir", "data", "t_ns", "port", "\u00e9"]
+
+
+def events_of(pool: list, names: list[str] = FIELD_NAMES) -> st.SearchStrategy:
+    return st.tuples(
+        st.integers(0, 1 << 63),
+        st.sampled_from(["spi0.0", "tic", "p\u00e9"]),
+        st.sampled_from(KINDS[:3]),
+        st.fixed_dictionaries({}, optional={k: st.sampled_from(pool) for k in names}),
+    )
+
+
+def dumps_line(t_ns, port, kind, fields) -> str:
+    return dumps(event(t_ns, port, kind, fields))
+
+
+@pytest.mark.parametrize("pool", [KEPT_CONFUSABLE, OTHER_CONFUSABLE, CONTAINERS], ids=["kept", "floats", "containers"])
+@pytest.mark.parametrize("kept", [2, T.BODIES_KEPT], ids=["overflowing", "default"])
+@settings(max_examples=examples(60))
+@given(data=st.data())
+def test_repeated_shapes_give_each_events_own_line(pool, kept, data):
+    """Events of a few shapes with equal-but-differently-written values, in any order (a kept
+    body is looked up by value and type), with a body cache that overflows or not."""
+    evs = data.draw(st.lists(events_of(pool), max_size=40))
+    saved = T.BODIES_KEPT
+    T.BODIES_KEPT = kept
+    T._BODIES.clear()
+    try:
+        for _ in range(2):  # the second pass meets every body kept
+            for t_ns, port, kind, fields in evs:
+                assert T.line_of(t_ns, port, kind, fields) == dumps_line(t_ns, port, kind, fields)
+    finally:
+        T.BODIES_KEPT = saved
+        T._BODIES.clear()
+
+
+emitted = st.tuples(  # what `Trace.emit` can get: t_ns, port and kind are its own parameters
+    st.integers(0, 1 << 63),
+    st.sampled_from(["spi0.0", "tic", "srf02", "i2c", "p\u00e9"]),
+    st.sampled_from(KINDS),
+    st.dictionaries(
+        st.sampled_from(["dir", "data", "why", "level", "\u00e9"]),
+        st.sampled_from(KEPT_CONFUSABLE) | values,
+        max_size=4,
+    ),
+)
+
+
+@settings(max_examples=examples(60))
+@given(st.lists(emitted, max_size=30), st.booleans())
+def test_the_file_holds_dumps_of_each_emitted_event(tmp_path_factory, evs, keep):
+    """Through `Trace.emit` (kept events or not), what a run writes: line for line."""
+    path = tmp_path_factory.mktemp("t") / "t.jsonl"
+    tr = T.Trace(path, keep=keep)
+    for t_ns, port, kind, fields in evs * 2:
+        tr.emit(t_ns, port, kind, **fields)
+    tr.close()
+    lines = path.read_text(encoding="ascii").splitlines()
+    assert lines[1:] == [dumps_line(*e) for e in evs * 2]
+    if keep:
+        assert tr.events == [event(*e) for e in evs * 2]
+
+
+def test_a_big_int_past_the_digit_limit_is_refused_as_by_json():
+    huge = 10**5000  # more digits than int's str() allows by default
+    with pytest.raises(ValueError):
+        json.dumps(huge)
+    for _ in range(2):  # not kept the first time, so refused the second time too
+        with pytest.raises(ValueError):
+            T.line_of(1, "p", "truth", {"n": huge})
 
 
 def test_file_is_flushed_by_the_timer_and_complete_at_close(tmp_path):
