@@ -5,7 +5,7 @@ Most of a run's events repeat one another except for their time (86 k lines of t
 have 1.7 k distinct bodies: the same mouse polls and Tic requests), so a line's body after its
 ``t_ns`` is kept by the event's port, kind, field names, values and value types, and a repeat
 costs one dict look-up and one integer formatting instead of a dict build and a JSON encoding
-(measured per event kind in bench/bench_trace.py). Only values whose text is fixed by their
+(measured per event kind in bench/bench_trace_writer.py). Only values whose text is fixed by their
 type and equality are kept (int, str, bytes, bool, None: not floats, where 0.0 == -0.0, nor
 containers); the rest goes through the JSON encoder each time.
 
