@@ -7,14 +7,14 @@ models measured in the same run, the trace bytes compared, and where the time go
    alternating, medians; CPU time (user + sys of the child) beside wall time, because on a
    loaded machine CPU time moves less. Ratio = simulated s / wall s of the whole process.
 2. The two trace files must be byte-identical (exit 1 otherwise).
-3. ``--profile``: one in-process cProfile of each path, time by component (the module that
-   spends it, own time) and by phase (the mission step that includes it).
+3. ``--profile``: one cProfile of each path's whole process, time by component (the module
+   that spends it, own time; shared code such as Python's built-ins, numpy and the protocol/
+   codecs counted as its callers') and by phase (the mission step that includes it).
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
 import json
 import os
 import pstats
@@ -43,7 +43,7 @@ COMPONENTS = [  # (label, path fragments of the modules whose own time counts)
         "mapping + evaluation + render",
         ("mapper/mapping", "mapper/evaluation", "mapper/render", "mapper/local", "mapper/quality", "PIL/"),
     ),
-    ("imports (finding, compiling, running modules)", ("<frozen importlib", "importlib/")),
+    (IMPORTS := "imports (finding, compiling, running modules)", ("<frozen importlib", "importlib/")),
     ("start-up and the rest of ours (cli, session, rig, world)", ("/sonarhil/", "/emulators/", "/mapper/")),
 ]
 # code whose own time is its callers' (by the time each caller spent in it): Python's
@@ -79,13 +79,13 @@ def run_once(out: Path, exact: bool) -> tuple[float, float, float]:
 
 
 def profile(out: Path, exact: bool) -> pstats.Stats:
-    os.environ["SONARHIL_EXACT"] = "1" if exact else "0"
-    from sonarhil.cli import main
-
-    prof = cProfile.Profile()
-    prof.runcall(main, ["run", "--out", str(out), "--no-progress"])
-    os.environ.pop("SONARHIL_EXACT")
-    return pstats.Stats(prof)
+    """cProfile of one whole `sonarhil run` process (imports included, as in the timing)."""
+    env = dict(os.environ, SONARHIL_EXACT="1" if exact else "0")
+    stats = out.with_suffix(".pstats")
+    run = ["-m", "sonarhil", "run", "--out", str(out), "--no-progress"]
+    cmd = [sys.executable, "-m", "cProfile", "-o", str(stats), *run]
+    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+    return pstats.Stats(str(stats))
 
 
 def _own_component(file: str) -> str | None:
@@ -105,7 +105,7 @@ def _components_of(raw: dict, func: tuple, memo: dict, active: set) -> dict[str,
     for shared code its callers', weighted by the time each caller spent in it."""
     if func in memo:
         return memo[func]
-    own = _own_component(func[0])
+    own = IMPORTS if func[2] == "<module>" else _own_component(func[0])  # a module's body: its import
     if own is not None:
         return memo.setdefault(func, {own: 1.0})
     callers = raw[func][4]
@@ -143,7 +143,7 @@ def breakdown(stats: pstats.Stats) -> tuple[float, dict[str, float], dict[str, f
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=3, help="whole runs of each path (default 3)")
-    ap.add_argument("--profile", action="store_true", help="also profile each path in-process (slow)")
+    ap.add_argument("--profile", action="store_true", help="also profile each path's whole process (slow)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         rows: dict[bool, list[tuple[float, float, float]]] = {True: [], False: []}
