@@ -67,7 +67,10 @@ def _prepare_out(out: str) -> Path:
 
 
 class _Progress:
-    """The stops as a rich progress bar on stderr (``mapper.mission.run_mission``'s ``progress``)."""
+    """The stops as a rich progress bar on stderr (``mapper.mission.run_mission``'s ``progress``).
+
+    Redrawn at each stop and twice a second for the elapsed time: rich's default, ten redraws a
+    second from its own thread, cost the default run about 3 % of its CPU on a terminal."""
 
     def __init__(self, name: str, clock) -> None:
         from rich.console import Console
@@ -82,6 +85,7 @@ class _Progress:
             TimeElapsedColumn(),
             console=Console(stderr=True),
             transient=False,
+            refresh_per_second=2,
         )
         self.bar.start()
 
@@ -93,6 +97,7 @@ class _Progress:
                 self.task,
                 advance=1,
                 description=f"{self.name}: stop {done}/{total}, sim {self.clock.now_ns() / NS_PER_S:7.1f} s",
+                refresh=True,
             )
 
 
