@@ -106,6 +106,31 @@ class VirtualClock(Clock):
             handle.fn()
         return True
 
+    def advance_to_ready(self, ready_at: Callable[[], int | None], deadline_ns: int | None) -> bool:
+        """Run events in order until the instant ``ready_at()`` names comes before the next
+        event, then stand at that instant without waking anything for the time between.
+
+        ``ready_at()`` says when what is waited for will hold, from what is scheduled now
+        (None: not known yet; at or before the present: holds now); it is asked again after
+        each event, which may bring it forward. An event at that very instant runs first.
+        Stops at ``deadline_ns`` (events due then run; None: when nothing is scheduled).
+        Returns whether it stood at a ready instant."""
+        while True:
+            t = ready_at()
+            if t is not None and t <= self._now:
+                return True
+            nxt = self.next_event_ns()
+            if t is not None and (nxt is None or t < nxt) and (deadline_ns is None or t <= deadline_ns):
+                self._now = t
+                return True
+            if nxt is None or (deadline_ns is not None and nxt > deadline_ns):
+                if deadline_ns is not None:
+                    self._now = max(self._now, deadline_ns)
+                return False
+            handle = heapq.heappop(self._queue)
+            self._now = handle.t_ns
+            handle.fn()
+
     def sleep_ns(self, dt_ns: int) -> None:
         self.advance_to(self._now + max(0, int(dt_ns)))
 

@@ -9,10 +9,15 @@ times. Their outputs, deadlines and trace events must be equal.
 
 from __future__ import annotations
 
+import serial
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from emulators.buses.serial_line import SRF02_LINE, HostInput, SerialLine
+from emulators.clock import VirtualClock
+from emulators.devices.model import Emit, Note
+from emulators.ports import protocol_sonarhil
+from emulators.ports.serial_port import SerialEndpoint
 from emulators.trace import Trace
 from protocol.uart import LineConfig
 from tests.examples_budget import examples
@@ -80,3 +85,121 @@ def test_matching_unshared_line_uses_the_fast_path_and_a_collision_falls_back():
     assert line.tx.fast_frames == 2 and line.tx.exact_frames == 0
     line.device_write(SRF02_LINE.byte_ns // 2, b"\x03", driver="b")  # overlaps a's first frame
     assert line.tx.fast_frames == 0 and line.tx.exact_frames == 3
+
+
+# --- the endpoint and the pyserial port in virtual time: lazy arrivals against a wake-up per byte
+
+
+class _Echo:
+    """A test model with both kinds of decision: every byte received is answered with its
+    complement ``delay_ns`` later (a deadline: `poll`), a byte with the top bit set also
+    at once (`receive`), and every byte leaves a note (so the trace shows when it was seen)."""
+
+    def __init__(self, delay_ns: int) -> None:
+        self.delay_ns = delay_ns
+        self.due: list[tuple[int, int]] = []
+        self.notes: list[Note] = []
+
+    def receive(self, t_ns: int, data: bytes) -> list[Emit]:
+        self.notes.append(Note(t_ns, "truth", {"rx": data.hex()}))
+        self.due += [(t_ns + self.delay_ns, b ^ 0xFF) for b in data]
+        return [Emit(t_ns, bytes([b])) for b in data if b & 0x80]
+
+    def poll(self, t_ns: int) -> list[Emit]:
+        now = [v for t, v in self.due if t <= t_ns]
+        self.due = [(t, v) for t, v in self.due if t > t_ns]
+        self.notes.append(Note(t_ns, "truth", {"deadline": len(now)}))
+        return [Emit(t_ns, bytes(now))] if now else []
+
+    def next_deadline(self) -> int | None:
+        return min((t for t, _ in self.due), default=None)
+
+    def take_notes(self) -> list[Note]:
+        notes, self.notes = self.notes, []
+        return notes
+
+
+host_op = st.one_of(
+    st.tuples(st.just("write"), st.binary(min_size=1, max_size=3)),
+    st.tuples(st.just("read"), st.integers(1, 6), st.sampled_from([0, 0.0005, 0.002, 0.02])),
+    st.tuples(st.just("waiting")),
+    st.tuples(st.just("sleep"), st.integers(0, 4_000_000)),
+    st.tuples(st.just("reset")),
+    st.tuples(st.just("dev2"), st.binary(min_size=1, max_size=2)),  # a second driver on the line
+    st.tuples(st.just("baud"), st.sampled_from([9600, 9600, 19200])),
+    st.tuples(st.just("other"), st.integers(0, 3_000_000)),  # another port's event (traced)
+)
+
+
+def _session(fast: bool, ops: list, delay_ns: int) -> tuple[list, list]:
+    """Run ``ops`` through a pyserial ``sonarhil://`` port; (what each op returned, when), trace."""
+    clock, trace = VirtualClock(), Trace(None)
+    line = SerialLine(SRF02_LINE, trace=trace, port="srf02")
+    line.fast = fast
+    line._fast_host = line._fast_settings()
+    ep = SerialEndpoint("srf02", _Echo(delay_ns), line, clock, trace)
+    name = f"speed-{'fast' if fast else 'exact'}"
+    protocol_sonarhil.install()
+    protocol_sonarhil.register_endpoint(name, ep)
+    port = serial.serial_for_url(f"sonarhil://{name}", baudrate=9600, stopbits=2, timeout=0.01)
+    assert ep.lazy == fast
+    seen = []
+    for o in ops:
+        out: object = None
+        if o[0] == "write":
+            out = port.write(o[1])
+        elif o[0] == "read":
+            port.timeout = o[2]
+            out = port.read(o[1])
+        elif o[0] == "waiting":
+            out = port.in_waiting
+        elif o[0] == "sleep":
+            clock.sleep_ns(o[1])
+        elif o[0] == "reset":
+            port.reset_input_buffer()
+        elif o[0] == "dev2":
+            line.device_write(clock.now_ns() + 1, o[1], driver="b")
+            ep.service()
+        elif o[0] == "baud":
+            port.baudrate = o[1]
+        else:
+            t = clock.now_ns() + o[1]
+            clock.call_at(t, lambda t=t: trace.emit(t, "other", "truth", at=t))
+        seen.append((o[0], out, clock.now_ns()))
+    port.timeout = 0.2
+    seen.append(("last", port.read(64), clock.now_ns()))
+    port.timeout = None  # until nothing is scheduled: when that is depends on the wake-ups, not the bytes
+    seen.append(("rest", port.read(64), None))
+    protocol_sonarhil.unregister_endpoint(name)
+    return seen, trace.events
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(st.lists(host_op, max_size=20), st.sampled_from([0, 300_000, 2_000_000, 65_000_000]))
+def test_lazy_arrivals_give_the_host_the_same_bytes_at_the_same_instants(ops, delay_ns):
+    """A host's writes, reads with timeouts, in_waiting, sleeps, input flushes, a second
+    driver (collisions: the bit model takes over), a baud change and other ports' events:
+    the fast endpoint (no wake-up per arriving byte, reads going straight to the arrival)
+    returns the same bytes at the same virtual times, and traces the same events in the
+    same order, as the exact one (a wake-up at every bit-level decision)."""
+    exact_seen, exact_events = _session(False, ops, delay_ns)
+    fast_seen, fast_events = _session(True, ops, delay_ns)
+    assert fast_seen == exact_seen
+    assert fast_events == exact_events
+
+
+def test_a_read_returns_at_the_arrival_of_its_last_byte_without_waking_per_byte():
+    """The reply of 3 bytes: the fast read returns at the third byte's stop sample + 1 ns
+    (where the exact path's wake-up hands it over), the clock woken only for the model."""
+    clock = VirtualClock()
+    ep = SerialEndpoint("srf02", _Echo(10**9), SerialLine(SRF02_LINE), clock)
+    ticks = []
+    inner = ep._tick
+    ep._tick = lambda: (ticks.append(clock.now_ns()), inner())  # type: ignore[method-assign]
+    ep.line.device_write(0, b"\x01\x02\x03")
+    ep.service()
+    assert ep.host_ready_ns(3) == 2 * SRF02_LINE.byte_ns + SRF02_LINE.stop_sample_ns + 1
+    assert clock.advance_to_ready(lambda: ep.host_ready_ns(3), 10**8)
+    assert clock.now_ns() == ep.host_ready_ns(3) and ticks == []
+    ep.service()
+    assert ep.take_host_rx() == b"\x01\x02\x03"

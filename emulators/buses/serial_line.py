@@ -369,20 +369,44 @@ class SerialLine:
         self._host_rx_busy = True
 
     # --- outputs -------------------------------------------------------------------------
-    def next_deadline(self) -> int | None:
+    def next_deadline(self, host: bool = True) -> int | None:
         """When to poll next. The fast path asks only what can decide something: a busy
         receiver, the next fast frame's stop sample (a bit-level line also wakes at each
-        frame's end, which decides nothing when only fast frames are on it)."""
+        frame's end, which decides nothing when only fast frames are on it).
+
+        ``host=False`` leaves out the fast frames' arrivals at the host (`host_arrivals`):
+        for a caller that hands them over when the host looks (`take_host_before`)."""
         if not self.fast:
             cands = [self._dev_rx.next_decision_ns(), self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
         else:
             cands = [self._dev_rx.next_decision_ns() if self._dev_rx_busy else None]
             if self._host_rx_busy or self.tx.exact_frames:
                 cands += [self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
-            else:
+            elif host:
                 cands.append(self.tx.next_stop_sample_ns())
         due = [c for c in cands if c is not None]
         return min(due) if due else None
+
+    def _fast_to_host(self) -> bool:
+        """Device bytes reach the host whole at their stop samples (`poll`'s fast branch)."""
+        return self._fast_host and not self.tx.exact_frames and not self._host_rx_busy
+
+    def host_arrivals(self) -> list[int] | None:
+        """The stop samples (in time order) at which the device bytes now on the wire reach the
+        host, each whole; None while the host side is bit-level (then `next_deadline` covers it).
+
+        Known in advance because a fast frame is final once scheduled: anything that could
+        change it (a collision, a settings change) first hands the line to the bit model."""
+        if not self._fast_to_host():
+            return None
+        return sorted(f.stop_sample for f in self.tx.frames if not f.delivered)
+
+    def take_host_before(self, t_ns: int) -> list[tuple[int, bytes]]:
+        """The host-readable bytes of the fast frames whose stop sample is before ``t_ns``
+        (what `poll(t_ns)` would hand over on the host side, without asking the device side)."""
+        if not self._fast_to_host():
+            return []
+        return [(item.t_ns, bytes((item.value,))) for item in self.tx.commit_fast(t_ns)]
 
     def poll(self, t_ns: int) -> tuple[list[RxItem], list[tuple[int, bytes]]]:
         """Everything decided before ``t_ns``: (device-received chars, host-readable bytes)."""

@@ -147,6 +147,8 @@ class Serial(SerialBase):
         ep.service()
         if self._timeout == 0:
             return ep.take_host_rx(size)
+        if isinstance(clock, VirtualClock) and ep.lazy:
+            return self._read_lazy(ep, clock, size)
         if isinstance(clock, VirtualClock):
             if self._timeout is None:
                 while not have():
@@ -169,6 +171,27 @@ class Serial(SerialBase):
                     break
                 ep.data_ready.wait(left)
             return ep.take_host_rx(size)
+
+    def _read_lazy(self, ep: SerialEndpoint, clock: VirtualClock, size: int) -> bytes:
+        """Virtual time on the line's fast path: straight to the instant the ``size``-th byte
+        arrives (`SerialEndpoint.host_ready_ns`) or to the timeout, running only the events
+        due before it; the same bytes at the same instant as waking at every arrival."""
+        ready = lambda: ep.host_ready_ns(size)  # noqa: E731
+        if self._timeout is None:
+            while not clock.advance_to_ready(ready, None):  # nothing scheduled
+                arrivals = ep.line.host_arrivals()
+                if not arrivals:
+                    ep.note(
+                        "violation",
+                        why=f"read({size}) with timeout=None would block forever (got {len(ep.host_rx)} bytes)",
+                    )
+                    return ep.take_host_rx(size)
+                clock.advance_to(max(clock.now_ns(), arrivals[-1] + 1))  # the last arrival's wake-up
+                ep.service()
+        elif not clock.advance_to_ready(ready, clock.now_ns() + round(self._timeout * NS_PER_S)):
+            return ep.take_host_rx(size)  # what arrived by the timeout
+        ep.service()  # the wake-up at the arrival: hands it over and decides what is due with it
+        return ep.take_host_rx(size)
 
     def write(self, data: Any) -> int:
         ep = self._endpoint()

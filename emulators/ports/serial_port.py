@@ -6,6 +6,14 @@ settings (`set_host`), hands it what the host wrote (`host_write`) and receives 
 host's UART reads through ``host_sink`` (default: the endpoint's own ``host_rx`` buffer).
 The endpoint keeps one clock callback armed at the next deadline of the line or the model,
 so automatic send-backs and paced replies happen on time in either clock.
+
+Lazy arrivals (virtual time, the line's fast path, no ``host_sink``): a device byte's arrival
+at the host decides nothing for the line or the model, so the clock is not woken for it.
+The bytes are handed over when the host looks (``host_rx``, `take_host_rx`, `service`, a
+transport's read that goes straight to `host_ready_ns`), filtered by the clock's present,
+as the wake-up at each arrival would have delivered them. Where such a wake-up would also
+have decided a device-side character (it polls one ns past its own time), the callback is
+armed there instead, so the model gets every byte at the same instant as before.
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 from emulators.buses.serial_line import HostInput, SerialLine
-from emulators.clock import Clock, Handle
+from emulators.clock import Clock, Handle, VirtualClock
 from emulators.devices.model import Emit, SerialModel
 from emulators.trace import Trace
 from protocol.uart import LineConfig
@@ -42,8 +50,9 @@ class SerialEndpoint:
         line.trace = self.trace
         line.port = name
         self.description = dict(description or {})
-        self.host_rx = bytearray()
-        self.host_sink: HostSink | None = None
+        self._host_rx = bytearray()
+        self._host_sink: HostSink | None = None
+        self._virtual = isinstance(clock, VirtualClock)
         self.lock = threading.RLock()
         self.data_ready = threading.Condition(self.lock)
         self._handle: Handle | None = None
@@ -56,11 +65,55 @@ class SerialEndpoint:
     def device_line(self) -> LineConfig:
         return self.line.device
 
+    @property
+    def host_sink(self) -> HostSink | None:
+        return self._host_sink
+
+    @host_sink.setter
+    def host_sink(self, sink: HostSink | None) -> None:
+        with self.lock:
+            self._catch_up()  # bytes already arrived go where they went so far
+            self._host_sink = sink
+            self._arm()
+
+    @property
+    def lazy(self) -> bool:
+        """Arrivals at the host are handed over when the host looks (see the module's doc)."""
+        return self._virtual and self._host_sink is None and self.line.fast
+
+    @property
+    def host_rx(self) -> bytearray:
+        """What the host's UART has received and not yet read, as of the clock's present."""
+        with self.lock:
+            self._catch_up()
+            return self._host_rx
+
+    def host_ready_ns(self, size: int) -> int | None:
+        """When ``size`` bytes will be readable, from what is on the wire now (the clock's
+        present if they already are); None when not known yet (fewer on the wire, or the host
+        side is bit-level and a callback delivers them)."""
+        with self.lock:
+            if len(self._host_rx) >= size:
+                return self.clock.now_ns()
+            arrivals = self.line.host_arrivals() if self.lazy else None
+            need = size - len(self._host_rx)
+            if arrivals is None or len(arrivals) < need:
+                return None
+            return arrivals[need - 1] + 1  # where the wake-up at that arrival would have been
+
+    def _catch_up(self) -> None:
+        """Hand over the arrivals a wake-up at each (stop sample + 1) would have delivered by now."""
+        if self.lazy:
+            for t, data in self.line.take_host_before(self.clock.now_ns()):
+                self._deliver_host(t, data)
+
     # --- host side -----------------------------------------------------------------------
     def set_host(self, config: LineConfig, host_input: HostInput | None = None, source: str | None = None) -> bool:
         with self.lock:
             now = self.clock.now_ns()
             self._service_at(now)
+            if self.lazy:  # new settings may hand the bytes on the wire to the bit model: wake
+                self._arm(arrivals=True)  # at the next arrival, as a wake-up per byte would have
             return self.line.set_host(now, config, host_input, source)
 
     def host_write(self, data: bytes, t_ns: int | None = None) -> int:
@@ -90,14 +143,17 @@ class SerialEndpoint:
 
     def take_host_rx(self, n: int | None = None) -> bytes:
         with self.lock:
-            n = len(self.host_rx) if n is None else min(n, len(self.host_rx))
-            out = bytes(self.host_rx[:n])
-            del self.host_rx[:n]
+            self._catch_up()
+            buf = self._host_rx
+            n = len(buf) if n is None else min(n, len(buf))
+            out = bytes(buf[:n])
+            del buf[:n]
             return out
 
     def clear_host_rx(self) -> None:
         with self.lock:
-            self.host_rx.clear()
+            self._catch_up()
+            self._host_rx.clear()
 
     def note(self, kind: str, **fields: Any) -> None:
         if self.trace is not None:
@@ -105,10 +161,10 @@ class SerialEndpoint:
 
     # --- the engine ----------------------------------------------------------------------
     def _deliver_host(self, t_ns: int, data: bytes) -> None:
-        if self.host_sink is not None:
-            self.host_sink(t_ns, data)
+        if self._host_sink is not None:
+            self._host_sink(t_ns, data)
         else:
-            self.host_rx.extend(data)
+            self._host_rx.extend(data)
             self.data_ready.notify_all()
 
     def _handle_outputs(self, now: int, emits: list[Emit]) -> None:
@@ -147,12 +203,24 @@ class SerialEndpoint:
             self._service_at(now + 1)
             self._arm()
 
-    def _arm(self) -> None:
-        cands = [self.line.next_deadline(), self.model.next_deadline()]
-        due = [c for c in cands if c is not None]
-        if not due or self.closed:
-            return
-        at = min(due)
+    def _arm(self, arrivals: bool = False) -> None:
+        """Keep one callback armed at the earliest deadline (``arrivals``: the host's arrivals
+        count too, even when lazy)."""
+        lazy = self.lazy and not arrivals
+        line_at = self.line.next_deadline(host=not lazy)
+        model_at = self.model.next_deadline()
+        if line_at is None:
+            if model_at is None or self.closed:
+                return
+            at = model_at
+        else:
+            at = line_at if model_at is None or line_at <= model_at else model_at
+            if self.closed:
+                return
+            if lazy and at == line_at:
+                arrivals = self.line.host_arrivals()
+                if arrivals and at - 2 in arrivals:
+                    at -= 1  # the wake-up at that arrival (stop + 1) polls to stop + 2: it decides this
         if self._armed_at is not None and self._armed_at <= at:
             return
         if self._handle is not None:
