@@ -61,7 +61,8 @@ class VirtualClock(Clock):
 
     def __init__(self, start_ns: int = 0) -> None:
         self._now = start_ns
-        self._queue: list[Handle] = []
+        # (t_ns, seq, handle): tuples order in C, a dataclass's generated __lt__ in Python
+        self._queue: list[tuple[int, int, Handle]] = []
         self._seq = itertools.count()
 
     def now_ns(self) -> int:
@@ -69,13 +70,20 @@ class VirtualClock(Clock):
 
     def call_at(self, t_ns: int, fn: Callable[[], None]) -> Handle:
         handle = Handle(max(int(t_ns), self._now), next(self._seq), fn)
-        heapq.heappush(self._queue, handle)
+        heapq.heappush(self._queue, (handle.t_ns, handle.seq, handle))
         return handle
 
     def next_event_ns(self) -> int | None:
-        while self._queue and self._queue[0].cancelled:
-            heapq.heappop(self._queue)
-        return self._queue[0].t_ns if self._queue else None
+        queue = self._queue
+        while queue and queue[0][2].cancelled:
+            heapq.heappop(queue)
+        return queue[0][0] if queue else None
+
+    def _run_next(self) -> None:
+        """Pop the next event (`next_event_ns` has dropped cancelled ones), stand at it, run it."""
+        t, _, handle = heapq.heappop(self._queue)
+        self._now = t
+        handle.fn()
 
     def advance_to(self, t_ns: int) -> None:
         """Run every callback due up to and including `t_ns`, then stand at `t_ns`."""
@@ -85,9 +93,7 @@ class VirtualClock(Clock):
             nxt = self.next_event_ns()
             if nxt is None or nxt > t_ns:
                 break
-            handle = heapq.heappop(self._queue)
-            self._now = handle.t_ns
-            handle.fn()
+            self._run_next()
         self._now = t_ns
 
     def advance_until(self, predicate: Callable[[], bool], deadline_ns: int) -> bool:
@@ -101,9 +107,7 @@ class VirtualClock(Clock):
             if nxt is None or nxt > deadline_ns:
                 self._now = max(self._now, deadline_ns)
                 return predicate()
-            handle = heapq.heappop(self._queue)
-            self._now = handle.t_ns
-            handle.fn()
+            self._run_next()
         return True
 
     def advance_to_ready(self, ready_at: Callable[[], int | None], deadline_ns: int | None) -> bool:
@@ -127,9 +131,7 @@ class VirtualClock(Clock):
                 if deadline_ns is not None:
                     self._now = max(self._now, deadline_ns)
                 return False
-            handle = heapq.heappop(self._queue)
-            self._now = handle.t_ns
-            handle.fn()
+            self._run_next()
 
     def sleep_ns(self, dt_ns: int) -> None:
         self.advance_to(self._now + max(0, int(dt_ns)))

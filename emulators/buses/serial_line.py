@@ -44,6 +44,16 @@ except ImportError:  # pragma: no cover
 SRF02_LINE = LineConfig(9600, 8, "N", 2)
 TIC_LINE = LineConfig(9600, 8, "N", 1)
 
+_TIMING: dict[LineConfig, tuple[int, int, int]] = {}
+
+
+def _timing(config: LineConfig) -> tuple[int, int, int]:
+    """(byte_ns, stop_sample_ns, mask) of ``config``: `LineConfig` computes them per call."""
+    t = _TIMING.get(config)
+    if t is None:
+        t = _TIMING[config] = (config.byte_ns, config.stop_sample_ns, config.mask)
+    return t
+
 
 @dataclass(frozen=True)
 class HostInput:
@@ -129,9 +139,10 @@ class TxLine:
         that collides turns every fast frame into a bit-level one (`to_exact`)."""
         if start_ns < self._committed:
             raise ValueError(f"frame at {start_ns} starts before committed time {self._committed}")
-        end = start_ns + config.byte_ns
+        byte_ns, stop_ns, mask = _timing(config)
+        end = start_ns + byte_ns
         tr = None if fast else encode([value], config, start_ns)
-        frame = _Frame(start_ns, end, tr, driver, value, start_ns + config.stop_sample_ns, value & config.mask)
+        frame = _Frame(start_ns, end, tr, driver, value, start_ns + stop_ns, value & mask)
         clash = [f for f in self.frames if f.driver != driver and f.start < end and start_ns < f.end]
         self.frames.append(frame)
         if fast:
@@ -139,6 +150,17 @@ class TxLine:
         else:
             self.exact_frames += 1
         return clash
+
+    def add_fast_run(self, driver: str, data: bytes, config: LineConfig, start_ns: int) -> list[int]:
+        """`add` (``fast=True``) of each byte of ``data``, one frame after another, from a
+        driver alone on the line (no collision possible); returns the frames' starts."""
+        if start_ns < self._committed:
+            raise ValueError(f"frame at {start_ns} starts before committed time {self._committed}")
+        byte_ns, stop_ns, mask = _timing(config)
+        starts = [start_ns + i * byte_ns for i in range(len(data))]
+        self.frames += [_Frame(t, t + byte_ns, None, driver, v, t + stop_ns, v & mask) for t, v in zip(starts, data)]
+        self.fast_frames += len(data)
+        return starts
 
     def to_exact(self, config: LineConfig) -> int:
         """Build the bit timelines of the fast frames not yet handed over (their sender's
@@ -162,18 +184,23 @@ class TxLine:
             self._level = 1
         return upto
 
-    def commit_fast(self, horizon_ns: int) -> list[RxItem]:
-        """Fast frames whose stop sample is before ``horizon_ns``, as the characters a
-        receiver with the sender's settings reads (the line must hold only fast frames)."""
-        out = [RxItem(f.received, f.stop_sample) for f in self.frames if not f.delivered and f.stop_sample < horizon_ns]
-        if out:
-            for f in self.frames:
-                if f.stop_sample < horizon_ns:
+    def commit_fast(self, horizon_ns: int) -> list[tuple[int, bytes]]:
+        """Fast frames whose stop sample is before ``horizon_ns``, as (stop sample, byte) of
+        what a receiver with the sender's settings reads, in time order (the line must hold
+        only fast frames)."""
+        out: list[tuple[int, bytes]] = []
+        prune = False
+        for f in self.frames:
+            if f.stop_sample < horizon_ns:
+                if not f.delivered:
                     f.delivered = True
-            if len(out) > 1:
-                out.sort(key=lambda item: item.t_ns)
-        self._committed = max(self._committed, horizon_ns)
-        if any(f.end <= horizon_ns for f in self.frames):
+                    out.append((f.stop_sample, bytes((f.received,))))
+                prune = prune or f.end <= horizon_ns
+        if len(out) > 1:
+            out.sort(key=lambda item: item[0])
+        if horizon_ns > self._committed:
+            self._committed = horizon_ns
+        if prune:  # a frame ends after its stop sample: only those can have ended
             self.frames = [f for f in self.frames if f.end > horizon_ns]
             self.fast_frames = len(self.frames)
         return out
@@ -190,6 +217,10 @@ class TxLine:
 
     def busy_until(self, driver: str) -> int:
         return max((f.end for f in self.frames if f.driver == driver), default=-(1 << 62))
+
+    def others(self, driver: str) -> bool:
+        """Whether another driver has a frame on the line (only then can ``driver``'s collide)."""
+        return any(f.driver != driver for f in self.frames)
 
     @staticmethod
     def _frame_level(frame: _Frame, t: int) -> int:
@@ -338,6 +369,11 @@ class SerialLine:
         starts: list[int] = []
         t = max(t_ns, self.tx.busy_until(driver))
         fast = self._fast_host and not self.tx.exact_frames and not self._host_rx_busy
+        if fast and data and not self.tx.others(driver):  # nothing to collide with
+            starts = self.tx.add_fast_run(driver, data, self.device, t)
+            self._emit(starts[0], "serial", dir="dev>host", data=bytes(data), src=driver)
+            return starts
+        byte_ns = _timing(self.device)[0]
         for value in data:
             clash = self.tx.add(driver, value, self.device, t, fast=fast)
             if clash and fast:
@@ -353,7 +389,7 @@ class SerialLine:
                     why="devices transmitting at once: the host sees the wired-AND of their bits",
                 )
             starts.append(t)
-            t += self.device.byte_ns
+            t += byte_ns
         if data:
             self._emit(starts[0], "serial", dir="dev>host", data=bytes(data), src=driver)
         return starts
@@ -401,12 +437,16 @@ class SerialLine:
             return None
         return sorted(f.stop_sample for f in self.tx.frames if not f.delivered)
 
+    def arrival_at(self, t_ns: int) -> bool:
+        """Whether a device byte on its way to the host whole has its stop sample at ``t_ns``."""
+        return self._fast_to_host() and any(f.stop_sample == t_ns and not f.delivered for f in self.tx.frames)
+
     def take_host_before(self, t_ns: int) -> list[tuple[int, bytes]]:
         """The host-readable bytes of the fast frames whose stop sample is before ``t_ns``
         (what `poll(t_ns)` would hand over on the host side, without asking the device side)."""
         if not self._fast_to_host():
             return []
-        return [(item.t_ns, bytes((item.value,))) for item in self.tx.commit_fast(t_ns)]
+        return self.tx.commit_fast(t_ns)
 
     def poll(self, t_ns: int) -> tuple[list[RxItem], list[tuple[int, bytes]]]:
         """Everything decided before ``t_ns``: (device-received chars, host-readable bytes)."""
@@ -428,7 +468,7 @@ class SerialLine:
             to_device.append(item)
         tx = self.tx
         if self._fast_host and not tx.exact_frames and not self._host_rx_busy:
-            return to_device, [(item.t_ns, bytes((item.value,))) for item in tx.commit_fast(t_ns)]
+            return to_device, tx.commit_fast(t_ns)
         self._leave_fast()
         self._host_rx.feed(tx.commit(t_ns))
         decided = self._host_rx.decode(t_ns)

@@ -277,6 +277,9 @@ class _Epoch:
         return self.angle_base + (_round(x) - self.pos_base) * 360.0 / self.ustep_per_rev - slip
 
 
+_COMMAND_TIMEOUT_BIT = 1 << P.ErrorBit.COMMAND_TIMEOUT  # asked at every deadline query: an enum lookup each time
+
+
 def _round(x: float) -> int:
     return math.floor(x + 0.5)
 
@@ -452,7 +455,7 @@ class TicController:
 
     # -- lazy time
     def _deadline(self) -> int | None:
-        if self.command_timeout_ns == 0 or self.errors & (1 << P.ErrorBit.COMMAND_TIMEOUT):
+        if self.command_timeout_ns == 0 or self.errors & _COMMAND_TIMEOUT_BIT:
             return None
         return self._last_keepalive + self.command_timeout_ns
 
@@ -676,15 +679,19 @@ class TicController:
         """The reply to get variable / get variable and clear errors occurred / get setting."""
         with self._lock:
             t_ns = self.advance(t_ns)
-            image = self.settings_image() if cmd == P.GET_SETTING else self.variables(t_ns)
+            if cmd == P.GET_SETTING:
+                image = self.settings_image()
+            else:
+                image = self.variables(t_ns, span=(offset, offset + length))
             data = image[offset : offset + length]
             data += bytes(length - len(data))
             if cmd == P.GET_VARIABLE_AND_CLEAR_ERRORS:
                 self.errors_occurred = self.errors  # errors still active occur again at once
             return data
 
-    def variables(self, t_ns: int) -> bytes:
-        """The whole variable block at ``t_ns`` (little-endian fields)."""
+    def variables(self, t_ns: int, span: tuple[int, int] | None = None) -> bytes:
+        """The whole variable block at ``t_ns`` (little-endian fields); with ``span``
+        (start, end) only the fields overlapping it are encoded (a block read's slice)."""
         with self._lock:
             t_ns = self.advance(t_ns)
             x, v = self._epoch.profile.state(t_ns)
@@ -728,9 +735,11 @@ class TicController:
             for offset in P.UNAVAILABLE_INPUTS:  # nothing behind them in serial control mode
                 values[offset] = P.INPUT_NULL
             image = bytearray(P.VARIABLES_SIZE)
+            lo, hi = span if span is not None else (0, P.VARIABLES_SIZE)
             for offset, val in values.items():
-                raw = P.field_bytes(offset, val)
-                image[offset : offset + len(raw)] = raw
+                if offset < hi and offset + P.VAR_LAYOUT[offset][0] > lo:
+                    raw = P.field_bytes(offset, val)
+                    image[offset : offset + len(raw)] = raw
             return bytes(image)
 
     def settings_image(self) -> bytes:

@@ -103,9 +103,10 @@ class SerialEndpoint:
 
     def _catch_up(self) -> None:
         """Hand over the arrivals a wake-up at each (stop sample + 1) would have delivered by now."""
-        if self.lazy:
-            for t, data in self.line.take_host_before(self.clock.now_ns()):
-                self._deliver_host(t, data)
+        if self._virtual and self._host_sink is None and self.line.fast:  # lazy
+            arrived = self.line.take_host_before(self.clock.now_ns())
+            if arrived:
+                self._deliver_all(arrived)
 
     # --- host side -----------------------------------------------------------------------
     def set_host(self, config: LineConfig, host_input: HostInput | None = None, source: str | None = None) -> bool:
@@ -160,11 +161,14 @@ class SerialEndpoint:
             self.trace.emit(self.clock.now_ns(), self.name, kind, **fields)
 
     # --- the engine ----------------------------------------------------------------------
-    def _deliver_host(self, t_ns: int, data: bytes) -> None:
+    def _deliver_all(self, items: list[tuple[int, bytes]]) -> None:
+        """What the host's UART received, (t_ns, bytes) in time order: to the ``host_sink``
+        one by one, else into the buffer at once."""
         if self._host_sink is not None:
-            self._host_sink(t_ns, data)
+            for t, data in items:
+                self._host_sink(t, data)
         else:
-            self._host_rx.extend(data)
+            self._host_rx += b"".join(data for _, data in items)
             self.data_ready.notify_all()
 
     def _handle_outputs(self, now: int, emits: list[Emit]) -> None:
@@ -177,20 +181,28 @@ class SerialEndpoint:
             self.line.device_write(max(out.t_ns, now), out.data, driver=driver)
 
     def _service_at(self, now: int) -> None:
-        """Bring line and model up to ``now`` (exclusive for the line's sampling)."""
+        """Bring line and model up to ``now`` (exclusive for the line's sampling).
+
+        The line is polled once: what the model sends in reply starts at ``now`` or later,
+        so a second poll before ``now`` would find nothing; the model's deadlines before
+        ``now`` are then served one by one, in the order a poll-until-quiet loop serves them."""
+        to_device, to_host = self.line.poll(now)
+        model = self.model
         for _ in range(10_000):
-            to_device, to_host = self.line.poll(now)
             for item in to_device:
-                self._model_t_ns = max(self._model_t_ns, item.t_ns)
-                self._handle_outputs(now, self.model.receive(item.t_ns, bytes([item.value])))
-            deadline = self.model.next_deadline()
-            if deadline is not None and deadline < now:
+                if item.t_ns > self._model_t_ns:
+                    self._model_t_ns = item.t_ns
+                self._handle_outputs(now, model.receive(item.t_ns, bytes((item.value,))))
+            deadline = model.next_deadline()
+            due = deadline is not None and deadline < now
+            if due:
                 self._model_t_ns = max(self._model_t_ns, deadline)
-                self._handle_outputs(now, self.model.poll(deadline))
-            for t, data in to_host:
-                self._deliver_host(t, data)
-            if not to_device and not to_host and (deadline is None or deadline >= now):
+                self._handle_outputs(now, model.poll(deadline))
+            if to_host:
+                self._deliver_all(to_host)
+            if not to_device and not to_host and not due:
                 return
+            to_device = to_host = ()  # type: ignore[assignment]
         raise RuntimeError(f"serial endpoint {self.name}: model keeps producing output at one instant")
 
     def _tick(self) -> None:
@@ -206,21 +218,19 @@ class SerialEndpoint:
     def _arm(self, arrivals: bool = False) -> None:
         """Keep one callback armed at the earliest deadline (``arrivals``: the host's arrivals
         count too, even when lazy)."""
-        lazy = self.lazy and not arrivals
-        line_at = self.line.next_deadline(host=not lazy)
+        if self.closed:
+            return
+        lazy = self._virtual and self._host_sink is None and self.line.fast and not arrivals
+        line_at = self.line.next_deadline(not lazy)
         model_at = self.model.next_deadline()
         if line_at is None:
-            if model_at is None or self.closed:
+            if model_at is None:
                 return
             at = model_at
         else:
             at = line_at if model_at is None or line_at <= model_at else model_at
-            if self.closed:
-                return
-            if lazy and at == line_at:
-                arrivals = self.line.host_arrivals()
-                if arrivals and at - 2 in arrivals:
-                    at -= 1  # the wake-up at that arrival (stop + 1) polls to stop + 2: it decides this
+            if lazy and at == line_at and self.line.arrival_at(at - 2):
+                at -= 1  # the wake-up at that arrival (stop + 1) polls to stop + 2: it decides this
         if self._armed_at is not None and self._armed_at <= at:
             return
         if self._handle is not None:
