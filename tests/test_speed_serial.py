@@ -10,7 +10,7 @@ times. Their outputs, deadlines and trace events must be equal.
 from __future__ import annotations
 
 import serial
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from emulators.buses.serial_line import SRF02_LINE, HostInput, SerialLine
@@ -149,7 +149,8 @@ def _session(fast: bool, ops: list, delay_ns: int) -> tuple[list, list]:
         if o[0] == "write":
             out = port.write(o[1])
         elif o[0] == "read":
-            port.timeout = o[2]
+            if port.timeout != o[2]:  # setting it reconfigures the port (a settings change)
+                port.timeout = o[2]
             out = port.read(o[1])
         elif o[0] == "waiting":
             out = port.in_waiting
@@ -166,7 +167,7 @@ def _session(fast: bool, ops: list, delay_ns: int) -> tuple[list, list]:
             t = clock.now_ns() + o[1]
             clock.call_at(t, lambda t=t: trace.emit(t, "other", "truth", at=t))
         seen.append((o[0], out, clock.now_ns()))
-    port.timeout = 0.2
+    port.timeout = 0.2  # (a settings change, too)
     seen.append(("last", port.read(64), clock.now_ns()))
     port.timeout = None  # until nothing is scheduled: when that is depends on the wake-ups, not the bytes
     seen.append(("rest", port.read(64), None))
@@ -176,6 +177,14 @@ def _session(fast: bool, ops: list, delay_ns: int) -> tuple[list, list]:
 
 @settings(max_examples=examples(200), deadline=None)
 @given(st.lists(host_op, max_size=20), st.sampled_from([0, 300_000, 2_000_000, 65_000_000]))
+# a device byte's arrival (stop sample s; its wake-up at s + 1 polls to s + 2) and a host
+# byte decided at the device 2 ns later: that wake-up decides it, so its reply leaves then
+@example([("dev2", b"\x01"), ("sleep", 2), ("write", b"\x81"), ("read", 2, 0.01)], 0)
+# a read's timeout and an input flush at a byte's stop sample: it arrives 1 ns later
+@example([("dev2", b"\x01"), ("sleep", 489_584), ("read", 2, 0.0005), ("waiting",)], 0)
+@example([("dev2", b"\x01"), ("sleep", 989_584), ("reset",), ("read", 1, 0.002)], 0)
+# a settings change while a byte is on its way: the bit model decides it, at its own time
+@example([("dev2", b"\x00"), ("baud", 19200), ("other", 989585)], 0)
 def test_lazy_arrivals_give_the_host_the_same_bytes_at_the_same_instants(ops, delay_ns):
     """A host's writes, reads with timeouts, in_waiting, sleeps, input flushes, a second
     driver (collisions: the bit model takes over), a baud change and other ports' events:
