@@ -293,7 +293,8 @@ class SerialLine:
         """Host and device settings match and the host's input processing passes any
         correctly received byte through unchanged (no PARMRK doubling of 0xFF, no ISTRIP)."""
         hi = self.host_input
-        return self.fast and self.host == self.device and not (hi.parmrk or hi.istrip)
+        self._same = self.host == self.device  # asked for every received character
+        return self.fast and self._same and not (hi.parmrk or hi.istrip)
 
     # --- trace helper --------------------------------------------------------------------
     def _emit(self, t_ns: int, kind: str, **fields: Any) -> None:
@@ -415,11 +416,13 @@ class SerialLine:
         if not self.fast:
             cands = [self._dev_rx.next_decision_ns(), self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
         else:
-            cands = [self._dev_rx.next_decision_ns() if self._dev_rx_busy else None]
+            dev = self._dev_rx.next_decision_ns() if self._dev_rx_busy else None
             if self._host_rx_busy or self.tx.exact_frames:
-                cands += [self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
-            elif host:
-                cands.append(self.tx.next_stop_sample_ns())
+                cands = [dev, self._host_rx.next_decision_ns(), self.tx.next_commit_ns()]
+            elif host and self.tx.frames:
+                cands = [dev, self.tx.next_stop_sample_ns()]
+            else:
+                return dev  # the usual case, asked at every wake-up: no list
         due = [c for c in cands if c is not None]
         return min(due) if due else None
 
@@ -439,7 +442,8 @@ class SerialLine:
 
     def arrival_at(self, t_ns: int) -> bool:
         """Whether a device byte on its way to the host whole has its stop sample at ``t_ns``."""
-        return self._fast_to_host() and any(f.stop_sample == t_ns and not f.delivered for f in self.tx.frames)
+        frames = self.tx.frames
+        return bool(frames) and self._fast_to_host() and any(f.stop_sample == t_ns and not f.delivered for f in frames)
 
     def take_host_before(self, t_ns: int) -> list[tuple[int, bytes]]:
         """The host-readable bytes of the fast frames whose stop sample is before ``t_ns``
@@ -455,7 +459,7 @@ class SerialLine:
         if self.fast and self._dev_rx_busy:
             self._dev_rx_busy = self._dev_rx.pending()
         for item in received:
-            if item.ok and self.host == self.device:
+            if self._same and not (item.framing_error or item.parity_error or item.is_break):  # item.ok
                 to_device.append(item)
                 continue
             why = self._why(item, self.host, self.device)

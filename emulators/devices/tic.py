@@ -878,7 +878,9 @@ class TicSerial:
         return notes + self.controller.take_notes()
 
     def next_deadline(self) -> int | None:
-        return self.controller.next_deadline()
+        ctl = self.controller  # asked at every serial wake-up: one call, not two
+        with ctl._lock:
+            return ctl._deadline()
 
     def note_line_error(self, t_ns: int, kind: str) -> None:
         """For the line model: a framing or overrun error on the Tic's receiver."""

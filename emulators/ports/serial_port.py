@@ -93,10 +93,12 @@ class SerialEndpoint:
         present if they already are); None when not known yet (fewer on the wire, or the host
         side is bit-level and a callback delivers them)."""
         with self.lock:
-            if len(self._host_rx) >= size:
-                return self.clock.now_ns()
-            arrivals = self.line.host_arrivals() if self.lazy else None
             need = size - len(self._host_rx)
+            if need <= 0:
+                return self.clock.now_ns()
+            if len(self.line.tx.frames) < need or not self.lazy:
+                return None
+            arrivals = self.line.host_arrivals()
             if arrivals is None or len(arrivals) < need:
                 return None
             return arrivals[need - 1] + 1  # where the wake-up at that arrival would have been
