@@ -197,7 +197,7 @@ class TxLine:
                     out.append((f.stop_sample, bytes((f.received,))))
                 prune = prune or f.end <= horizon_ns
         if len(out) > 1:
-            out.sort(key=lambda item: item[0])
+            out.sort()  # by time: fast frames never overlap, so no two share a stop sample
         if horizon_ns > self._committed:
             self._committed = horizon_ns
         if prune:  # a frame ends after its stop sample: only those can have ended
@@ -438,7 +438,9 @@ class SerialLine:
         change it (a collision, a settings change) first hands the line to the bit model."""
         if not self._fast_to_host():
             return None
-        return sorted(f.stop_sample for f in self.tx.frames if not f.delivered)
+        stops = [f.stop_sample for f in self.tx.frames if not f.delivered]
+        stops.sort()
+        return stops
 
     def arrival_at(self, t_ns: int) -> bool:
         """Whether a device byte on its way to the host whole has its stop sample at ``t_ns``."""

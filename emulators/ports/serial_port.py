@@ -170,7 +170,7 @@ class SerialEndpoint:
             for t, data in items:
                 self._host_sink(t, data)
         else:
-            self._host_rx += b"".join(data for _, data in items)
+            self._host_rx += b"".join([data for _, data in items])
             self.data_ready.notify_all()
 
     def _handle_outputs(self, now: int, emits: list[Emit]) -> None:
