@@ -197,7 +197,7 @@ class SerialEndpoint:
                 self._handle_outputs(now, model.receive(item.t_ns, bytes((item.value,))))
             deadline = model.next_deadline()
             due = deadline is not None and deadline < now
-            if due:
+            if deadline is not None and due:
                 self._model_t_ns = max(self._model_t_ns, deadline)
                 self._handle_outputs(now, model.poll(deadline))
             if to_host:
