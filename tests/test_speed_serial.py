@@ -13,9 +13,10 @@ import serial
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from emulators.buses.serial_line import SRF02_LINE, HostInput, SerialLine
+from emulators.buses.serial_line import SRF02_LINE, TIC_LINE, HostInput, SerialLine
 from emulators.clock import VirtualClock
 from emulators.devices.model import Emit, Note
+from emulators.devices.tic import TicController, TicSerial
 from emulators.ports import protocol_sonarhil
 from emulators.ports.serial_port import SerialEndpoint
 from emulators.trace import Trace
@@ -212,3 +213,14 @@ def test_a_read_returns_at_the_arrival_of_its_last_byte_without_waking_per_byte(
     assert clock.now_ns() == ep.host_ready_ns(3) and ticks == []
     ep.service()
     assert ep.take_host_rx() == b"\x01\x02\x03"
+
+
+def test_opening_the_port_or_attaching_a_sink_arms_nothing_new():
+    """The Tic's command timeout (TIC-SET-2) is applied at its next input: a port
+    opened (settings) or bridged (a sink) with no traffic must not wake the clock for it."""
+    clock = VirtualClock()
+    ep = SerialEndpoint("tic", TicSerial(TicController()), SerialLine(TIC_LINE), clock)
+    assert ep.model.next_deadline() is not None
+    ep.set_host(TIC_LINE)
+    ep.host_sink = lambda t, data: None
+    assert clock.next_event_ns() is None

@@ -73,8 +73,10 @@ class SerialEndpoint:
     def host_sink(self, sink: HostSink | None) -> None:
         with self.lock:
             self._catch_up()  # bytes already arrived go where they went so far
+            pending = self.lazy and bool(self.line.host_arrivals())
             self._host_sink = sink
-            self._arm()
+            if pending:  # those still on the wire now need their wake-ups (nothing else is armed anew)
+                self._arm(arrivals=True)
 
     @property
     def lazy(self) -> bool:
@@ -115,8 +117,8 @@ class SerialEndpoint:
         with self.lock:
             now = self.clock.now_ns()
             self._service_at(now)
-            if self.lazy:  # new settings may hand the bytes on the wire to the bit model: wake
-                self._arm(arrivals=True)  # at the next arrival, as a wake-up per byte would have
+            if self.lazy and self.line.host_arrivals():  # new settings may hand the bytes on the wire
+                self._arm(arrivals=True)  # to the bit model: wake at the next, as a wake-up per byte would have
             return self.line.set_host(now, config, host_input, source)
 
     def host_write(self, data: bytes, t_ns: int | None = None) -> int:
