@@ -50,6 +50,7 @@ import numpy as np
 
 from mapper.mapping import Canvas, MapBuilder, Pose, make_builder, rotate
 from mapper.render import Panel, View, map_image, render_figure
+from mapper.visibility import visible_any, visible_cells
 
 if TYPE_CHECKING:
     from mapper.mission import Calibration, MissionResult
@@ -107,30 +108,6 @@ def distance_to_segments(px, py, seg: np.ndarray, chunk: int = 4096) -> np.ndarr
     return out
 
 
-def visible_from(ox: float, oy: float, px, py, seg: np.ndarray, max_cm: float, chunk: int = 2048) -> np.ndarray:
-    """Which points are within ``max_cm`` of (ox, oy) with no segment crossing the sight line
-    before them (a point on a wall sees past its own wall)."""
-    px = np.asarray(px, dtype=float).ravel()
-    py = np.asarray(py, dtype=float).ravel()
-    vis = np.hypot(px - ox, py - oy) <= max_cm
-    idx = np.nonzero(vis)[0]
-    if seg.size == 0 or idx.size == 0:
-        return vis
-    ax, ay, bx, by = (seg[:, i][None, :] for i in range(4))
-    ex, ey = bx - ax, by - ay
-    for i in range(0, idx.size, chunk):
-        sel = idx[i : i + chunk]
-        dx = px[sel, None] - ox
-        dy = py[sel, None] - oy
-        den = dx * ey - dy * ex
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((ax - ox) * ey - (ay - oy) * ex) / den  # along the sight line
-            u = ((ax - ox) * dy - (ay - oy) * dx) / den  # along the wall
-        hit = (np.abs(den) > 1e-9) & (t > 1e-9) & (t < 1.0 - 1e-6) & (u >= 0.0) & (u <= 1.0)
-        vis[sel] = ~hit.any(axis=1)
-    return vis
-
-
 def sample_segments(seg: np.ndarray, step_cm: float) -> tuple[np.ndarray, np.ndarray]:
     xs, ys = [], []
     for x0, y0, x1, y1 in seg:
@@ -157,16 +134,6 @@ def _near_occupied(canvas: Canvas, occupied: np.ndarray, px, py, tol_cm: float) 
     occ = np.zeros(rows.shape, dtype=bool)
     occ[ok] = occupied[rows[ok], cols[ok]]
     return (occ & close).any(axis=1)
-
-
-def _visible_any(origins, px, py, seg, max_cm) -> np.ndarray:
-    vis = np.zeros(np.asarray(px).size, dtype=bool)
-    for ox, oy in origins:
-        todo = np.nonzero(~vis)[0]
-        if todo.size == 0:
-            break
-        vis[todo] = visible_from(ox, oy, np.asarray(px)[todo], np.asarray(py)[todo], seg, max_cm)
-    return vis
 
 
 def accuracy(
@@ -201,7 +168,7 @@ def accuracy(
     precision = float(np.mean(d_occ <= tol_cm)) if orow.size else 0.0
     sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
     if sx.size:
-        seen = _visible_any(origins, sx, sy, seg, max_range_cm)
+        seen = visible_any(origins, sx, sy, seg, max_range_cm)
         hit = _near_occupied(canvas, occupied, sx, sy, tol_cm)
         recall = float(hit[seen].mean()) if seen.any() else 0.0
         recall_all = float(hit.mean())
@@ -215,7 +182,7 @@ def accuracy(
     kx, ky = canvas.centre_xy(krow, kcol)
     band = distance_to_segments(kx, ky, seg) <= tol_cm
     kr, kc, kx, ky = krow[~band], kcol[~band], kx[~band], ky[~band]
-    truth_free = _visible_any(origins, kx, ky, seg, max_range_cm)
+    truth_free = visible_cells(canvas, origins, seg, max_range_cm)[kr, kc]
     map_free = free[kr, kc]
     inter = int(np.sum(map_free & truth_free))
     union_known = int(np.sum(map_free | truth_free))
@@ -267,28 +234,14 @@ def accuracy(
     }
 
 
-def disc_map(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float) -> np.ndarray:
-    """The cells within ``radius_cm`` of any centre (the stops' sensing reach, the
-    `stop_discs` baseline)."""
-    free = np.zeros(canvas.shape, dtype=bool)
-    for cx, cy in centres:
-        win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
-        if win is None:
-            continue
-        x, y = canvas.grid_xy(*win)
-        free[win] |= np.hypot(x - cx, y - cy) <= radius_cm
-    return free
-
-
 @functools.lru_cache(maxsize=8)
 def _coverage_total(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: float, tol_cm: float) -> int:
     """Visible truth-free cells over the whole canvas (only cells within range of a stop).
     Depends on the truth alone, so it is cached: a run scores two maps against one truth."""
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
-    r, c = np.nonzero(disc_map(canvas, origins, max_cm))
+    r, c = np.nonzero(visible_cells(canvas, origins, seg, max_cm))
     x, y = canvas.centre_xy(r, c)
-    keep = distance_to_segments(x, y, seg) > tol_cm
-    return int(_visible_any(origins, x[keep], y[keep], seg, max_cm).sum())
+    return int(np.count_nonzero(distance_to_segments(x, y, seg) > tol_cm))
 
 
 @dataclass(frozen=True)

@@ -40,8 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from mapper.evaluation import _visible_any, disc_map, distance_to_segments, sample_segments
+from mapper.evaluation import distance_to_segments, sample_segments
 from mapper.mapping import Canvas, rotate
+from mapper.visibility import disc_map, visible_any, visible_cells
 
 CAP_CM = 100.0  # distances are capped here for the mean and p90 (no skeleton at all: every distance is the cap)
 NEAR_CM = (5.0, 10.0)  # the fractions reported, and averaged into accuracy and completeness
@@ -138,14 +139,10 @@ class QualityTruth:
         x, y = canvas.grid_xy(*win)
         gx, gy = np.broadcast_arrays(x, y)
         d = distance_to_segments(gx, gy, seg).reshape(gx.shape)
-        in_range = np.zeros(gx.shape, dtype=bool)
-        for ox, oy in origins:
-            in_range |= np.hypot(gx - ox, gy - oy) <= max_range_cm
-        region = np.zeros(gx.shape, dtype=bool)
-        idx = np.nonzero(in_range.ravel())[0]
-        region.ravel()[idx] = _visible_any(origins, gx.ravel()[idx], gy.ravel()[idx], seg, max_range_cm)
+        # every cell in range of a stop lies inside the window (it covers each stop's reach)
+        region = visible_cells(canvas, origins, seg, max_range_cm)[win].copy()
         sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
-        seen = _visible_any(origins, sx, sy, seg, max_range_cm) if sx.size else np.zeros(0, dtype=bool)
+        seen = visible_any(origins, sx, sy, seg, max_range_cm) if sx.size else np.zeros(0, dtype=bool)
         return cls(
             canvas,
             seg,

@@ -1,0 +1,135 @@
+"""Line of sight from the stops through the truth walls, for the report (evaluation, quality).
+
+The definition (docs/mapper.md, "Map quality"; mapper/evaluation.py): a point is *visible
+from an origin* when it lies within ``max_cm`` of it (``np.hypot(px - ox, py - oy) <= max_cm``)
+and no wall segment ``a + u (b - a)`` crosses the sight line ``o + t (p - o)`` before it::
+
+    den = dx * ey - dy * ex                      # d = p - o, e = b - a
+    t = ((ax - ox) * ey - (ay - oy) * ex) / den  # along the sight line
+    u = ((ax - ox) * dy - (ay - oy) * dx) / den  # along the wall
+    hit = |den| > 1e-9 and 1e-9 < t < 1 - 1e-6 and 0 <= u <= 1
+
+(a point on a wall sees past its own wall). A point is *visible* when it is visible from some
+stop. Every point is judged on its own, so the order in which points, origins and segments
+are visited cannot change a verdict: the code below evaluates exactly these float
+operations, in this order, per (point, origin, segment) pair, and only decides which pairs
+it still needs (issue 14; the report was dominated by this at 1 cm cells):
+
+- per origin, the points already visible from an earlier stop and those out of range are
+  not asked again;
+- segments are visited one at a time over all the points still open (long numpy arrays, no
+  (points x segments) temporaries), the wall that hides the most likely first (the largest
+  angle seen from the origin), and a point hidden by one wall is dropped: most cells in
+  range of a stop lie outside the arena, and its outer wall hides them at once;
+- the cell centres' verdicts are computed once per truth (`visible_cells`, cached): the
+  accuracy's free-space truth and coverage and the quality's region look them up.
+
+tests/test_mapper_visibility.py keeps the straightforward (points x segments) evaluation as
+its reference and asserts equal verdicts (Hypothesis), on ties and degenerate walls too.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import numpy as np
+
+from mapper.mapping import Canvas
+
+T_MIN = 1e-9  # the crossing must lie past the origin ...
+T_MAX = 1.0 - 1e-6  # ... and before the point (a point on a wall sees past its own wall)
+DEN_MIN = 1e-9  # sight line and wall (nearly) parallel: no crossing
+
+
+def disc_map(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float) -> np.ndarray:
+    """The cells within ``radius_cm`` of any centre (the stops' sensing reach, the
+    `stop_discs` baseline)."""
+    free = np.zeros(canvas.shape, dtype=bool)
+    for cx, cy in centres:
+        win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
+        if win is None:
+            continue
+        x, y = canvas.grid_xy(*win)
+        free[win] |= np.hypot(x - cx, y - cy) <= radius_cm
+    return free
+
+
+def _wall_order(ox: float, oy: float, seg: np.ndarray) -> np.ndarray:
+    """Segment indices, the largest angle seen from (ox, oy) first: the likeliest to hide a
+    point. Only an order of visits; it decides no verdict."""
+    ax, ay = seg[:, 0] - ox, seg[:, 1] - oy
+    bx, by = seg[:, 2] - ox, seg[:, 3] - oy
+    angle = np.abs(np.arctan2(ax * by - ay * bx, ax * bx + ay * by))
+    return np.argsort(-angle, kind="stable")
+
+
+def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """For each point, whether no segment crosses its sight line from (ox, oy) (range not
+    checked): the module docstring's test, one segment at a time, hidden points dropped."""
+    n = px.size
+    clear = np.ones(n, dtype=bool)
+    if n == 0 or seg.size == 0:
+        return clear
+    dx, dy = px - ox, py - oy
+    open_ = np.arange(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for s in _wall_order(ox, oy, seg):
+            ax, ay, bx, by = (float(v) for v in seg[s])
+            ex, ey = bx - ax, by - ay
+            den = dx * ey - dy * ex
+            t = ((ax - ox) * ey - (ay - oy) * ex) / den
+            u = ((ax - ox) * dy - (ay - oy) * dx) / den
+            hit = (np.abs(den) > DEN_MIN) & (t > T_MIN) & (t < T_MAX) & (u >= 0.0) & (u <= 1.0)
+            if not hit.any():
+                continue
+            clear[open_[hit]] = False
+            keep = ~hit
+            open_, dx, dy = open_[keep], dx[keep], dy[keep]
+            if open_.size == 0:
+                break
+    return clear
+
+
+def visible_from(ox: float, oy: float, px, py, seg: np.ndarray, max_cm: float) -> np.ndarray:
+    """Which points are within ``max_cm`` of (ox, oy) with no segment crossing the sight line
+    before them (a point on a wall sees past its own wall)."""
+    px = np.asarray(px, dtype=float).ravel()
+    py = np.asarray(py, dtype=float).ravel()
+    vis = np.hypot(px - ox, py - oy) <= max_cm
+    idx = np.flatnonzero(vis)
+    vis[idx] = unblocked(ox, oy, px[idx], py[idx], np.asarray(seg, dtype=float).reshape(-1, 4))
+    return vis
+
+
+def visible_any(origins: Sequence[tuple[float, float]], px, py, seg: np.ndarray, max_cm: float) -> np.ndarray:
+    """Which points are visible from at least one origin; a point seen once is not asked again."""
+    px = np.asarray(px, dtype=float).ravel()
+    py = np.asarray(py, dtype=float).ravel()
+    vis = np.zeros(px.size, dtype=bool)
+    for ox, oy in origins:
+        todo = np.flatnonzero(~vis)
+        if todo.size == 0:
+            break
+        vis[todo] = visible_from(ox, oy, px[todo], py[todo], seg, max_cm)
+    return vis
+
+
+def visible_cells(canvas: Canvas, origins: Sequence[tuple[float, float]], seg: np.ndarray, max_cm: float) -> np.ndarray:
+    """The canvas cells whose centre is visible from some origin (a read-only bool array).
+    It depends on the truth alone, so it is computed once: a run scores two maps and the
+    baselines against one truth."""
+    seg = np.ascontiguousarray(seg, dtype=float).reshape(-1, 4)
+    key = tuple((float(x), float(y)) for x, y in origins)
+    return _visible_cells(canvas, key, seg.tobytes(), float(max_cm))
+
+
+@functools.lru_cache(maxsize=4)
+def _visible_cells(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: float) -> np.ndarray:
+    seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
+    r, c = np.nonzero(disc_map(canvas, origins, max_cm))
+    x, y = canvas.centre_xy(r, c)
+    out = np.zeros(canvas.shape, dtype=bool)
+    out[r, c] = visible_any(origins, x, y, seg, max_cm)
+    out.flags.writeable = False
+    return out
