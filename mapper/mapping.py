@@ -56,6 +56,8 @@ from typing import Protocol
 
 import numpy as np
 
+from mapper.cones import Cone, apply_cones
+
 SHAFT_ANGLES_DEG: tuple[float, ...] = tuple(30.0 * k for k in range(12))
 
 
@@ -166,8 +168,13 @@ class Canvas:
 
     def window(self, xmin: float, xmax: float, ymin: float, ymax: float):
         """Clipped (row slice, col slice) covering a box in cm, padded by one cell; None if off-canvas."""
-        r0, c0 = self.cell_of(xmin, ymax)
-        r1, c1 = self.cell_of(xmax, ymin)
+        c, m = self.cell_cm, self.centre
+        q = (xmin / c, xmax / c, ymin / c, ymax / c)
+        if all(abs(v) < 2.0**52 for v in q):  # (NaN fails): Python's round is numpy's rint, half to even
+            r0, c0, r1, c1 = m - round(q[3]), m + round(q[0]), m - round(q[2]), m + round(q[1])
+        else:
+            r0, c0 = self.cell_of(xmin, ymax)
+            r1, c1 = self.cell_of(xmax, ymin)
         r0, c0 = max(int(r0) - 1, 0), max(int(c0) - 1, 0)
         r1, c1 = min(int(r1) + 2, self.n), min(int(c1) + 2, self.n)
         if r0 >= r1 or c0 >= c1:
@@ -390,6 +397,7 @@ class OccupancyGrid:
     """Log-odds occupancy grid with a cone inverse sensor model (see module docstring)."""
 
     method = "grid"
+    native = True  # the compiled cone kernel when available (mapper/cones_native.py); False: numpy
 
     def __init__(self, canvas: Canvas = Canvas(), config: GridConfig = GridConfig()) -> None:
         self.canvas = canvas
@@ -398,59 +406,46 @@ class OccupancyGrid:
         self.poses: list[Pose] = []
         self._cos_half = math.cos(math.radians(config.beam_half_deg))
 
-    def _update(self, ox, oy, axis_deg, radius, r_occ) -> None:
-        """One reading: free up to radius (exclusive of the arc), occupied arc at r_occ (or None).
-
-        Every cell of the cone's bounding box, in float64, in as few whole-window passes as the
-        model allows (issue 14): sqrt(dx*dx + dy*dy) for np.hypot (within an ulp, five times
-        cheaper), the cone test as cos > cos(half) (the same as w > 0), np.where for masked
-        stores, the origin cell fixed up alone. tests/test_mapper_grid_fast.py keeps the former
-        version as reference: equal log-odds (within 1e-5: a float32 rounding of an increment,
-        or a distance within an ulp of a range bound) and identical occupied/free maps.
-        """
-        cfg, cv = self.config, self.canvas
-        tol = max(cfg.occ_tol_cm, 0.75 * cv.cell_cm)
-        win = cv.window(*_sector_box(ox, oy, radius, axis_deg, cfg.beam_half_deg))
-        if win is None:
-            return
-        x, y = cv.grid_xy(*win)
-        dx, dy = x - ox, y - oy
-        d = np.sqrt(dx * dx + dy * dy)
-        ux, uy = unit(axis_deg)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cosang = (dx * ux + dy * uy) / d
-        at_x, at_y = np.flatnonzero(dx == 0), np.flatnonzero(dy == 0)
-        if at_x.size and at_y.size:  # the sonar sits on this cell's centre: on the axis by convention
-            cosang[at_y[0], at_x[0]] = 1.0
-        ch = self._cos_half
-        w = np.minimum((cosang - ch) / (1.0 - ch), 1.0)  # only read inside the cone, where it is > 0
-        cone = cosang > ch
-        if r_occ is None:
-            inc = np.where(cone & (d <= radius), cfg.l_free * w, 0.0)
-        else:
-            occ = cone & (np.abs(d - r_occ) <= tol) & (d <= radius)
-            inc = np.where(occ, cfg.l_occ * w**cfg.occ_power, 0.0)
-            inc = np.where(cone & (d < r_occ - tol), cfg.l_free * w, inc)  # free wins, as before
-        view = self.logodds[win]
-        view += inc.astype(np.float32)
-        np.clip(view, cfg.l_min, cfg.l_max, out=view)
-
     def integrate(self, sweep: Sweep, pose: Pose) -> None:
         cfg = self.config
         self.poses.append(pose)
         ox, oy = sonar_origin(sweep, pose)
         tol = max(cfg.occ_tol_cm, 0.75 * self.canvas.cell_cm)
+        readings: list[tuple[float, float, float | None]] = []
         for r, phi in zip(sweep.ranges_cm, sweep.angles_deg):
             axis = pose.theta_deg + phi
             echo = 0 < r <= sweep.max_cm
             if not echo:
-                self._update(ox, oy, axis, min(cfg.no_echo_free_cm, sweep.max_cm), None)
+                readings.append((axis, min(cfg.no_echo_free_cm, sweep.max_cm), None))
             elif sweep.min_cm > 0 and r <= sweep.min_cm + cfg.min_tol_cm:
                 if cfg.min_range_policy == "occupied":
-                    self._update(ox, oy, axis, min(r + tol, sweep.max_cm), float(r))
+                    readings.append((axis, min(r + tol, sweep.max_cm), float(r)))
             else:
-                self._update(ox, oy, axis, min(r + tol, sweep.max_cm), float(r))
+                readings.append((axis, min(r + tol, sweep.max_cm), float(r)))
+        self._apply(ox, oy, readings)
         self._mark_robot(pose)
+
+    def _apply(self, ox: float, oy: float, readings: list[tuple[float, float, float | None]]) -> None:
+        """The readings of one sweep (one sonar origin), in order (mapper/cones.py: only the cells
+        a cone can touch, all readings in one pass, the log-odds bit-identical)."""
+        cfg, cv = self.config, self.canvas
+        tol = max(cfg.occ_tol_cm, 0.75 * cv.cell_cm)
+        cones = []
+        for axis, radius, r_occ in readings:
+            win = cv.window(*_sector_box(ox, oy, radius, axis, cfg.beam_half_deg))
+            if win is None:
+                continue
+            ux, uy = unit(axis)
+            e1, e2 = unit(axis + cfg.beam_half_deg), unit(axis - cfg.beam_half_deg)
+            if r_occ is None:  # free while d <= radius, no arc
+                free_lim, arc = math.nextafter(radius, math.inf), math.nan
+            else:
+                free_lim, arc = r_occ - tol, r_occ
+            cones.append(Cone(win[0], win[1], ux, uy, (e1[1], -e1[0]), (-e2[1], e2[0]), radius, free_lim, arc))
+        apply_cones(
+            self.logodds, cones, ox, oy, cv.cell_cm, self._cos_half, cfg.l_free, cfg.l_occ, cfg.occ_power, tol,
+            cfg.l_min, cfg.l_max, native=self.native,
+        )  # fmt: skip
 
     def _mark_robot(self, pose: Pose) -> None:
         cfg = self.config

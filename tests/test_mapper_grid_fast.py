@@ -53,7 +53,9 @@ def reference_update(self, ox, oy, axis_deg, radius, r_occ) -> None:
 
 
 class ReferenceGrid(OccupancyGrid):
-    _update = reference_update
+    def _apply(self, ox, oy, readings) -> None:  # one whole-window update per reading, in order
+        for axis, radius, r_occ in readings:
+            reference_update(self, ox, oy, axis, radius, r_occ)
 
 
 def assert_same(ref: OccupancyGrid, got: OccupancyGrid) -> None:
