@@ -90,19 +90,35 @@ def segments_to_map(start: Sequence[float], segments) -> np.ndarray:
     return np.stack([ax, ay, bx, by], axis=1)
 
 
-def distance_to_segments(px, py, seg: np.ndarray, chunk: int = 4096) -> np.ndarray:
-    """Distance from each point to the nearest segment (rows x0, y0, x1, y1)."""
+def distance_to_segments(px, py, seg: np.ndarray, chunk: int = 4096, cap_cm: float | None = None) -> np.ndarray:
+    """Distance from each point to the nearest segment (rows x0, y0, x1, y1).
+
+    With ``cap_cm`` a distance above the cap may come back as any value above it (or inf): a
+    chunk of points is compared only with the segments whose box, widened by the cap, meets
+    the chunk's box; they include every segment nearer than the cap, so every distance up to
+    the cap is the same float (callers compare with a tolerance or cap; issue 14)."""
     px = np.asarray(px, dtype=float).ravel()
     py = np.asarray(py, dtype=float).ravel()
     out = np.full(px.shape, np.inf)
     if seg.size == 0:
         return out
-    ax, ay, bx, by = (seg[:, i][None, :] for i in range(4))
-    ex, ey = bx - ax, by - ay
-    ll = np.maximum(ex * ex + ey * ey, 1e-12)
+    seg = np.asarray(seg, dtype=float).reshape(-1, 4)
+    lo_x, hi_x = np.minimum(seg[:, 0], seg[:, 2]), np.maximum(seg[:, 0], seg[:, 2])
+    lo_y, hi_y = np.minimum(seg[:, 1], seg[:, 3]), np.maximum(seg[:, 1], seg[:, 3])
+    reach = None if cap_cm is None else cap_cm * 1.001 + 1e-9
     for i in range(0, px.size, chunk):
         x = px[i : i + chunk, None]
         y = py[i : i + chunk, None]
+        s = seg
+        if reach is not None:
+            near = (lo_x <= x.max() + reach) & (hi_x >= x.min() - reach)
+            near &= (lo_y <= y.max() + reach) & (hi_y >= y.min() - reach)
+            if not near.any():
+                continue
+            s = seg[near]
+        ax, ay, bx, by = (s[:, j][None, :] for j in range(4))
+        ex, ey = bx - ax, by - ay
+        ll = np.maximum(ex * ex + ey * ey, 1e-12)
         t = np.clip(((x - ax) * ex + (y - ay) * ey) / ll, 0.0, 1.0)
         out[i : i + chunk] = np.sqrt(np.min((ax + t * ex - x) ** 2 + (ay + t * ey - y) ** 2, axis=1))
     return out
@@ -164,7 +180,7 @@ def accuracy(
     # walls
     orow, ocol = np.nonzero(occupied)
     ox_, oy_ = canvas.centre_xy(orow, ocol)
-    d_occ = distance_to_segments(ox_, oy_, seg)
+    d_occ = distance_to_segments(ox_, oy_, seg, cap_cm=tol_cm)
     precision = float(np.mean(d_occ <= tol_cm)) if orow.size else 0.0
     sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
     if sx.size:
@@ -180,7 +196,7 @@ def accuracy(
     known = free | occupied
     krow, kcol = np.nonzero(known)
     kx, ky = canvas.centre_xy(krow, kcol)
-    band = distance_to_segments(kx, ky, seg) <= tol_cm
+    band = distance_to_segments(kx, ky, seg, cap_cm=tol_cm) <= tol_cm
     kr, kc, kx, ky = krow[~band], kcol[~band], kx[~band], ky[~band]
     truth_free = visible_cells(canvas, origins, seg, max_range_cm)[kr, kc]
     map_free = free[kr, kc]
@@ -241,7 +257,7 @@ def _coverage_total(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: fl
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
     r, c = np.nonzero(visible_cells(canvas, origins, seg, max_cm))
     x, y = canvas.centre_xy(r, c)
-    return int(np.count_nonzero(distance_to_segments(x, y, seg) > tol_cm))
+    return int(np.count_nonzero(distance_to_segments(x, y, seg, cap_cm=tol_cm) > tol_cm))
 
 
 @dataclass(frozen=True)

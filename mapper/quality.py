@@ -56,17 +56,31 @@ DISC_CM = 100.0  # the stop_discs baseline's radius
 # ---------------------------------------------------------------------------- geometry helpers
 
 
-def point_distance(px, py, qx, qy, chunk: int = 2048) -> np.ndarray:
-    """Distance from each point p to the nearest point q (brute force in chunks); inf without q."""
+def point_distance(px, py, qx, qy, chunk: int = 2048, cap_cm: float | None = None) -> np.ndarray:
+    """Distance from each point p to the nearest point q (brute force in chunks); inf without q.
+
+    With ``cap_cm`` a distance above the cap may come back as any value above it (or inf): each
+    chunk of p is compared only with the q inside its bounding box widened by the cap, which
+    holds every q nearer than the cap, so every distance up to it is the same float (the
+    quality caps its distances there anyway; issue 14: brute force dominated at 1 cm)."""
     px, py = np.asarray(px, dtype=float).ravel(), np.asarray(py, dtype=float).ravel()
     qx, qy = np.asarray(qx, dtype=float).ravel(), np.asarray(qy, dtype=float).ravel()
     out = np.full(px.shape, np.inf)
     if qx.size == 0:
         return out
-    for i in range(0, px.size, chunk):
-        dx = px[i : i + chunk, None] - qx[None, :]
-        dy = py[i : i + chunk, None] - qy[None, :]
-        out[i : i + chunk] = np.sqrt(np.min(dx * dx + dy * dy, axis=1))
+    step = chunk if cap_cm is None else min(chunk, 256)
+    for i in range(0, px.size, step):
+        x, y = px[i : i + step], py[i : i + step]
+        cx, cy = qx, qy
+        if cap_cm is not None:
+            reach = cap_cm * 1.001 + 1e-9
+            near = (qx >= x.min() - reach) & (qx <= x.max() + reach) & (qy >= y.min() - reach) & (qy <= y.max() + reach)
+            if not near.any():
+                continue
+            cx, cy = qx[near], qy[near]
+        dx = x[:, None] - cx[None, :]
+        dy = y[:, None] - cy[None, :]
+        out[i : i + step] = np.sqrt(np.min(dx * dx + dy * dy, axis=1))
     return out
 
 
@@ -138,7 +152,7 @@ class QualityTruth:
             win = (slice(0, canvas.n), slice(0, canvas.n))
         x, y = canvas.grid_xy(*win)
         gx, gy = np.broadcast_arrays(x, y)
-        d = distance_to_segments(gx, gy, seg).reshape(gx.shape)
+        d = distance_to_segments(gx, gy, seg, cap_cm=max(TOL_CM, canvas.cell_cm * math.sqrt(0.5))).reshape(gx.shape)
         # every cell in range of a stop lies inside the window (it covers each stop's reach)
         region = visible_cells(canvas, origins, seg, max_range_cm)[win].copy()
         sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
@@ -211,8 +225,8 @@ def quality(qt: QualityTruth, occupied: np.ndarray, free: np.ndarray) -> dict[st
     canvas = qt.canvas
     rows, cols = np.nonzero(skeleton(occupied))
     kx, ky = canvas.centre_xy(rows, cols)
-    acc = _distances(distance_to_segments(kx, ky, qt.seg))
-    comp = _distances(point_distance(qt.sample_x, qt.sample_y, kx, ky))
+    acc = _distances(distance_to_segments(kx, ky, qt.seg, cap_cm=CAP_CM))
+    comp = _distances(point_distance(qt.sample_x, qt.sample_y, kx, ky, cap_cm=CAP_CM))
     agr = agreement(qt, occupied, free)
     return {
         "score": score_of(acc["value"], comp["value"], agr["value"]),

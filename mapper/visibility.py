@@ -73,7 +73,7 @@ def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndar
         return clear
     dx, dy = px - ox, py - oy
     open_ = np.arange(n)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for s in _wall_order(ox, oy, seg):
             ax, ay, bx, by = (float(v) for v in seg[s])
             ex, ey = bx - ax, by - ay
@@ -126,10 +126,20 @@ def visible_cells(canvas: Canvas, origins: Sequence[tuple[float, float]], seg: n
 
 @functools.lru_cache(maxsize=4)
 def _visible_cells(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: float) -> np.ndarray:
+    """Stop by stop over its own window (the cells in range lie inside it), the cells not yet
+    seen from an earlier stop: each cell's verdict is `visible_any`'s, as the same hypot and
+    `unblocked` operations on the same cell-centre coordinates decide it."""
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
-    r, c = np.nonzero(disc_map(canvas, origins, max_cm))
-    x, y = canvas.centre_xy(r, c)
     out = np.zeros(canvas.shape, dtype=bool)
-    out[r, c] = visible_any(origins, x, y, seg, max_cm)
+    for ox, oy in origins:
+        win = canvas.window(ox - max_cm, ox + max_cm, oy - max_cm, oy + max_cm)
+        if win is None:
+            continue
+        x, y = canvas.grid_xy(*win)
+        view = out[win]
+        todo = (np.hypot(x - ox, y - oy) <= max_cm) & ~view
+        r, c = np.nonzero(todo)
+        if r.size:
+            view[r, c] = unblocked(ox, oy, x[0, c], y[r, 0], seg)
     out.flags.writeable = False
     return out

@@ -29,7 +29,7 @@ def reference_visible_from(ox, oy, px, py, seg, max_cm):
     ex, ey = bx - ax, by - ay
     dx, dy = px[:, None] - ox, py[:, None] - oy
     den = dx * ey - dy * ex
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t = ((ax - ox) * ey - (ay - oy) * ex) / den
         u = ((ax - ox) * dy - (ay - oy) * dx) / den
     hit = (np.abs(den) > 1e-9) & (t > 1e-9) & (t < 1.0 - 1e-6) & (u >= 0.0) & (u <= 1.0)
@@ -95,3 +95,29 @@ def test_the_cell_raster_equals_the_per_cell_definition():
     assert got.any() and not got.all()
     assert visible_cells(canvas, origins, seg, 150.0) is got  # computed once per truth
     assert not got.flags.writeable
+
+
+# ------------------------------------------------------------------ capped nearest distances
+
+
+def test_capped_distances_are_exact_up_to_the_cap():
+    """distance_to_segments / point_distance with ``cap_cm`` (the report compares with a
+    tolerance or caps at 100 cm): every distance up to the cap is the uncapped float, every
+    other one stays above the cap; random points in row-major chunks, as the callers pass them."""
+    from mapper.evaluation import distance_to_segments
+    from mapper.quality import point_distance
+
+    rng = np.random.default_rng(7)
+    seg = np.concatenate([rng.uniform(-300, 300, (30, 4)), [[0, 0, 0, 0], [-50, 10, 50, 10]]])
+    gx, gy = np.meshgrid(np.arange(-350, 351, 7.0), np.arange(350, -351, -7.0))
+    qx, qy = rng.uniform(-300, 300, 400), rng.uniform(-300, 300, 400)
+    for cap in (0.5, 5.0, 100.0):
+        full = distance_to_segments(gx, gy, seg, chunk=512)
+        got = distance_to_segments(gx, gy, seg, chunk=512, cap_cm=cap)
+        below = full <= cap
+        assert below.any() and (~below).any()
+        assert np.array_equal(got[below], full[below]) and np.all(got[~below] > cap)
+        full_p = point_distance(gx, gy, qx, qy)
+        got_p = point_distance(gx, gy, qx, qy, cap_cm=cap)
+        below = full_p <= cap
+        assert np.array_equal(got_p[below], full_p[below]) and np.all(got_p[~below] > cap)
