@@ -117,9 +117,7 @@ def test_cone_edges_and_range_bounds_on_cell_centres(half, theta):
     d == r - tol and d == r + tol) and no-echo radii on whole cells."""
     canvas = Canvas(300.0, 1.0)
     cfg = GridConfig(beam_half_deg=half, occ_tol_cm=5.0, no_echo_free_cm=50.0)
-    sweep = Sweep(
-        (50.0, 30.0, 0.0, 45.0, 25.0, 0.0), angles_deg=(0.0, 36.87, 90.0, 180.0, 225.0, 300.0), max_cm=120.0
-    )
+    sweep = Sweep((50.0, 30.0, 0.0, 45.0, 25.0, 0.0), angles_deg=(0.0, 36.87, 90.0, 180.0, 225.0, 300.0), max_cm=120.0)
     gs = grids(canvas, cfg)
     for g in gs:
         g.integrate(sweep, Pose(0.0, 0.0, theta))

@@ -76,7 +76,9 @@ def test_verdicts_equal_the_straightforward_evaluation(segs, origins, points, on
     got = visible_any(origins, px, py, seg, max_cm)
     assert np.array_equal(got, reference_visible_any(origins, px, py, seg, max_cm))
     ox, oy = origins[-1]
-    assert np.array_equal(visible_from(ox, oy, px, py, seg, max_cm), reference_visible_from(ox, oy, px, py, seg, max_cm))
+    assert np.array_equal(
+        visible_from(ox, oy, px, py, seg, max_cm), reference_visible_from(ox, oy, px, py, seg, max_cm)
+    )
 
 
 def test_the_cell_raster_equals_the_per_cell_definition():
