@@ -42,16 +42,22 @@ T_MAX = 1.0 - 1e-6  # ... and before the point (a point on a wall sees past its 
 DEN_MIN = 1e-9  # sight line and wall (nearly) parallel: no crossing
 
 
+def discs(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float):
+    """Per centre: its window of the canvas, the window's cell-centre coordinates (x[1, w],
+    y[h, 1]) and which of its cells lie within ``radius_cm`` (``np.hypot(x - cx, y - cy)``)."""
+    for cx, cy in centres:
+        win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
+        if win is not None:
+            x, y = canvas.grid_xy(*win)
+            yield (cx, cy), win, x, y, np.hypot(x - cx, y - cy) <= radius_cm
+
+
 def disc_map(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float) -> np.ndarray:
     """The cells within ``radius_cm`` of any centre (the stops' sensing reach, the
     `stop_discs` baseline)."""
     free = np.zeros(canvas.shape, dtype=bool)
-    for cx, cy in centres:
-        win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
-        if win is None:
-            continue
-        x, y = canvas.grid_xy(*win)
-        free[win] |= np.hypot(x - cx, y - cy) <= radius_cm
+    for _, win, _, _, inside in discs(canvas, centres, radius_cm):
+        free[win] |= inside
     return free
 
 
@@ -131,14 +137,9 @@ def _visible_cells(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: flo
     `unblocked` operations on the same cell-centre coordinates decide it."""
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
     out = np.zeros(canvas.shape, dtype=bool)
-    for ox, oy in origins:
-        win = canvas.window(ox - max_cm, ox + max_cm, oy - max_cm, oy + max_cm)
-        if win is None:
-            continue
-        x, y = canvas.grid_xy(*win)
+    for (ox, oy), win, x, y, in_range in discs(canvas, origins, max_cm):
         view = out[win]
-        todo = (np.hypot(x - ox, y - oy) <= max_cm) & ~view
-        r, c = np.nonzero(todo)
+        r, c = np.nonzero(in_range & ~view)
         if r.size:
             view[r, c] = unblocked(ox, oy, x[0, c], y[r, 0], seg)
     out.flags.writeable = False
