@@ -13,6 +13,9 @@
 3. The arcs method: integration throughput (its free-space grid plus storing the readings)
    and the time to build its wall and corner hypotheses from all the sweeps, which it does
    once, when the map is read.
+4. The grid's compiled cone kernel against its numpy path (mapper/cones_native.py,
+   ``SONARHIL_MAP_NATIVE=0``), alternately in the same minutes, and the report's evaluation
+   (``evaluate_mission``) of the default tour at 5 cm and 1 cm, CPU seconds.
 
     .venv/bin/python bench/bench_mapper.py [--quick]
 """
@@ -33,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from emulators.session import DEFAULT_SCENARIO, MissionSession, robot_mounts
 from emulators.world.scenario import load_scenario
 from mapper.arcs import ArcMap
+from mapper.cones_native import library
 from mapper.mapping import (
     Canvas,
     GridConfig,
@@ -180,13 +184,19 @@ def main() -> int:
             fast, _ = rate(shipped, bsw, bpo, 1.0)
             base_fn = baseline_grid if method == "grid" else baseline_paper
             slow, ref = rate(lambda sw, po: base_fn(canvas, sw, po), bsw, bpo, 0.0)
-            per_sweep_ms = math.inf
+            per_sweep_ms, numpy_ms = math.inf, math.inf
             for _ in range(5):  # integration alone: one map, every sweep of the tour; best of 5 (a loaded machine)
-                m = OccupancyGrid(canvas) if method == "grid" else PaperMap(canvas, keep_plots=False)
-                t_int = time.perf_counter()
-                for sw, po in zip(sweeps, poses):
-                    m.integrate(sw, po)
-                per_sweep_ms = min(per_sweep_ms, (time.perf_counter() - t_int) / len(sweeps) * 1000)
+                kinds = (OccupancyGrid, NumpyGrid) if method == "grid" else (None,)
+                for kind in kinds:  # the grid: the compiled kernel and the numpy path, alternately
+                    m = kind(canvas) if kind is not None else PaperMap(canvas, keep_plots=False)
+                    t_int = time.perf_counter()
+                    for sw, po in zip(sweeps, poses):
+                        m.integrate(sw, po)
+                    ms = (time.perf_counter() - t_int) / len(sweeps) * 1000
+                    if kind is NumpyGrid:
+                        numpy_ms = min(numpy_ms, ms)
+                    else:
+                        per_sweep_ms = min(per_sweep_ms, ms)
             check = shipped(bsw, bpo)
             got = check.logodds if method == "grid" else check.free_layer
             ok = (
@@ -202,6 +212,18 @@ def main() -> int:
             )
             if not ok:
                 return 1
+            if method == "grid":
+                same = _integrated(NumpyGrid(canvas), sweeps, poses).logodds.tobytes() == (
+                    _integrated(OccupancyGrid(canvas), sweeps, poses).logodds.tobytes()
+                )
+                kernel = "compiled kernel" if library() is not None else "numpy (no compiled kernel here)"
+                print(
+                    f"      {cell:g} cm, the grid's {kernel} {per_sweep_ms:.2f} ms against its numpy path "
+                    f"(SONARHIL_MAP_NATIVE=0) {numpy_ms:.2f} ms per sweep, same minutes: x{numpy_ms / per_sweep_ms:.1f}"
+                    f"  [log-odds bit-identical: {'yes' if same else 'NO'}]"
+                )
+                if not same:
+                    return 1
         arcs_rate, _ = rate(lambda sw, po: _integrated(ArcMap(canvas), sw, po), sweeps, poses, 1.0)
         t1 = time.perf_counter()
         _integrated(ArcMap(canvas), sweeps, poses).occupied()
@@ -211,7 +233,33 @@ def main() -> int:
             f"({1e3 / arcs_rate:.2f} ms a sweep: the grid's free space plus storing the readings); "
             f"the hypotheses of all {len(sweeps)} sweeps: {build * 1e3:.0f} ms once, when the map is read"
         )
+    for cell in (5.0, 1.0):  # the report: line of sight, nearest distances, the quality truth
+        print(f"report evaluation (evaluate_mission, grid, both maps and baselines) at {cell:g} cm: "
+              f"{_evaluation_s(scenario, cell):.2f} s CPU, best of 3")  # fmt: skip
     return 0
+
+
+def _evaluation_s(scenario, cell: float) -> float:
+    """CPU seconds of one `evaluate_mission` of the default tour at ``cell`` (caches cleared)."""
+    import mapper.visibility
+    from mapper.evaluation import MissionTruth, _coverage_total, evaluate_mission
+
+    with MissionSession(scenario) as s:
+        cfg = MissionConfig.build(**robot_mounts(scenario), cell_cm=cell)
+        res = run_mission(s.ports, s.clock, cfg, s.operator, s.observer)
+        truth = MissionTruth(**s.truth())
+    best = math.inf
+    for _ in range(3):
+        _coverage_total.cache_clear()
+        mapper.visibility._visible_cells.cache_clear()
+        t = time.process_time()
+        evaluate_mission(res, truth, meta={}, wall_s=1.0, max_range_cm=600.0)
+        best = min(best, time.process_time() - t)
+    return best
+
+
+class NumpyGrid(OccupancyGrid):
+    native = False  # the numpy path of the same update (mapper/cones.py)
 
 
 def _integrated(m, sweeps, poses):
