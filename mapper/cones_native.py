@@ -20,6 +20,7 @@ the grid uses the numpy path (the same log-odds, slower). Like emulators/cosim/w
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import hashlib
 import os
@@ -118,8 +119,9 @@ def _build(cc: str) -> Path | None:
     try:
         out_dir = _cache_dir()
         out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError:
+    except OSError:  # no writable cache: this process's own directory, removed at exit
         out_dir = Path(tempfile.mkdtemp(prefix="sonarhil-cones-"))
+        atexit.register(shutil.rmtree, out_dir, True)
     lib = out_dir / f"cones-{tag}.so"
     if lib.is_file():
         return lib
