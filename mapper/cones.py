@@ -15,18 +15,25 @@ Cells with ``inc == 0`` do not change (0 is added, and every log-odds is already
 clip bounds), so only the cells that can have ``inc != 0`` are visited, which changes no bit:
 
 - Per (reading, row) one column span that holds every such cell: the row's chord of the disc
-  ``radius + 1.5 cells`` cut by the cone's two edge half-planes moved out by 1.5 cells (the
-  cone is the intersection of the half-planes: half-angle <= 60 degrees), widened by a column
-  each side and clipped to the reading's window. The float tests above err by ~1e-13 cm; the
-  margins are cells.
+  ``radius + MARGIN_CELLS`` cut by the cone's two edge half-planes moved out by
+  ``MARGIN_CELLS`` (the cone is the intersection of the half-planes: half-angle <= 60
+  degrees), rounded outwards to whole columns and clipped to the reading's window. The float
+  tests above err by ~1e-13 cm; the margin is half a cell.
 - All spans of all readings are evaluated in one pass of numpy operations (one sonar origin
-  per sweep): the same float64 operations per cell as above, in the same order.
-- The occupied arc is evaluated only off the *inner* span: the columns at least one cell inside
+  per sweep): the same float64 operations per cell as above, in the same order; each span's
+  *inner* part first, then the rest (its arc part).
+- The occupied arc is evaluated only off the inner part: the columns at least one cell inside
   the chord of ``free_lim`` (exact distance < free_lim - cell^2 / (2 free_lim), so the free
   test holds and free wins there whatever the arc says).
 - The increments are then added reading by reading, in the readings' order, with the clip after
   each: a cell two cones cover (neighbouring readings overlap by 24 degrees) is summed in the
   same order as before, so the float32 log-odds are bit-identical.
+
+This numpy path costs ~25 passes over every touched cell (1.5-2 ms a sweep at 1 cm); the same
+loop compiled (mapper/cones_native.py, the span per row computed alike) is used when it is
+available, and gives the same bits. With an ``occ_power`` other than 2 both take this path,
+where numpy's power is applied to the arc cells only: equal to the whole window's as long as
+numpy's float64 power gives an element the same result wherever it sits in the array.
 
 tests/test_mapper_grid_cones.py holds the whole-window update as the reference (Hypothesis:
 equal bits; a cone edge or a range bound exactly on a cell centre).
