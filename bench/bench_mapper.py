@@ -8,7 +8,7 @@
    pure-Python baseline written here: the same model, cell by cell, over the same windows.
    The baseline's result is checked against the shipped one, so the ratio compares equal
    work; both are timed on the same sweeps with a fresh map per pass. Beside it, the
-   shipped integration alone (one map, every sweep of the tour), in ms per sweep, best of 5. The
+   shipped integration alone (one map, every sweep of the tour), in CPU ms per sweep (4 helpers share 2 cores), best of 5. The
    sweeps are the default run's own (real ranges, real poses).
 3. The arcs method: integration throughput (its free-space grid plus storing the readings)
    and the time to build its wall and corner hypotheses from all the sweeps, which it does
@@ -189,10 +189,10 @@ def main() -> int:
                 kinds = (OccupancyGrid, NumpyGrid) if method == "grid" else (None,)
                 for kind in kinds:  # the grid: the compiled kernel and the numpy path, alternately
                     m = kind(canvas) if kind is not None else PaperMap(canvas, keep_plots=False)
-                    t_int = time.perf_counter()
+                    t_int = time.process_time()
                     for sw, po in zip(sweeps, poses):
                         m.integrate(sw, po)
-                    ms = (time.perf_counter() - t_int) / len(sweeps) * 1000
+                    ms = (time.process_time() - t_int) / len(sweeps) * 1000
                     if kind is NumpyGrid:
                         numpy_ms = min(numpy_ms, ms)
                     else:
@@ -207,7 +207,7 @@ def main() -> int:
             print(
                 f"{method:5s} {cell:g} cm cells ({canvas.n}x{canvas.n}): numpy {fast:9.1f} sweeps/s, "
                 f"per-cell Python {slow:8.3f} sweeps/s (both on {n_base} sweeps) -> x{fast / slow:,.0f}; "
-                f"integration alone {per_sweep_ms:.2f} ms per sweep, best of 5 (target <= 1 ms)"
+                f"integration alone {per_sweep_ms:.2f} ms CPU per sweep, best of 5 (target <= 1 ms)"
                 f"  [same map: {'yes' if ok else 'NO'}]"
             )
             if not ok:
