@@ -8,7 +8,8 @@
    pure-Python baseline written here: the same model, cell by cell, over the same windows.
    The baseline's result is checked against the shipped one, so the ratio compares equal
    work; both are timed on the same sweeps with a fresh map per pass. Beside it, the
-   shipped integration alone (one map, every sweep of the tour), in CPU ms per sweep (4 helpers share 2 cores), best of 5. The
+   shipped integration alone (one map, every sweep of the tour), in CPU ms per sweep (the machine
+   is shared), best of 5. The
    sweeps are the default run's own (real ranges, real poses).
 3. The arcs method: integration throughput (its free-space grid plus storing the readings)
    and the time to build its wall and corner hypotheses from all the sweeps, which it does
