@@ -12,6 +12,7 @@ sonar on a cell centre, and on the embedded tours.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -75,8 +76,8 @@ def assert_bits_equal(ref: OccupancyGrid, *others: OccupancyGrid) -> None:
 
 def test_the_kernel_is_built_here():
     """The compiled kernel is what runs on this machine (a C compiler is part of `make install`),
-    so the tests below compare it and not the numpy path twice."""
-    assert library() is not None
+    so the tests below compare it and not the numpy path twice; SONARHIL_MAP_NATIVE=0 refuses it."""
+    assert (library() is None) if os.environ.get("SONARHIL_MAP_NATIVE") == "0" else (library() is not None)
 
 
 coord = st.floats(-350.0, 350.0, allow_nan=False)
