@@ -32,10 +32,16 @@ import math
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import reduce
+from operator import add
+from typing import TYPE_CHECKING
 
 from emulators.devices.model import Note
 from emulators.devices.sources import ConstantVelocity, MotionSource
 from protocol import adns3080 as P
+
+if TYPE_CHECKING:
+    from emulators.world.floor import FrameBlock
 
 _READ_ONLY = {
     P.PRODUCT_ID,
@@ -145,6 +151,8 @@ class ADNS3080:
         self._reset_high_since: int | None = None
         self._ready_ns = 0  # accesses before this violate the reset timing
         self._bexit_from: int | None = None  # NCS went high at the end of a burst then
+        self._block: FrameBlock | None = None  # the source's frames of one drive phase (fast path)
+        self._block_counts: tuple | None = None  # ((cpi, min_squal), counts x, counts y, max |x|, max |y|)
         # skip still frames in closed form when the source has ``still_between`` (False: the
         # per-frame loop for every frame, the reference the tests compare against)
         self.closed_form = True
@@ -216,32 +224,72 @@ class ADNS3080:
         # them would add exactly 0 counts in the loop below, so the result is the same
         still = getattr(src, "still_between", None) if self.closed_form else None
         check = still is not None  # look for a still run here (at the start, after a still frame)
-        batch = getattr(src, "frame_motions", None) if self.closed_form and still is not None else None
-        if batch is not None and getattr(src, "_timeline", None) is None:
-            batch = None  # an exact source (SONARHIL_EXACT=1): frame by frame
+        # the fast path (not with SONARHIL_EXACT=1): the frames inside one drive phase from
+        # a `FrameBlock`, the same numbers as frame by frame
+        fast = still is not None and getattr(src, "_timeline", None) is not None
+        squal_k = -1  # the SQUAL at frame k's end, when a block has it
         j = self._frame_k + 1
         while j <= k:
-            if check:
+            blk = self._block_at(o, f, j) if fast else None
+            if blk is not None and check and blk.squal[j - blk.first] < 0:
+                blk = None  # frame j did not move: let the still search decide
+            if blk is None and check:
                 j = _first_moving_frame(still, o, f, j, k)  # type: ignore[arg-type]
                 if j > k:
                     break
-            if batch is not None:  # frames inside one drive phase at once, the same numbers
-                motions, j = batch(o, f, j, k)
-                for mx, my, squal in motions:
-                    if (mx or my) and squal >= min_squal:
-                        self._add_counts(mx, my, cpi, lo, hi)
-                if motions:
-                    check = not (motions[-1][0] or motions[-1][1])
-                    continue
+                blk = self._block_at(o, f, j) if fast else None
+            if blk is not None:
+                e = min(k, blk.last)
+                self._add_block(blk, j, e, cpi, min_squal, lo, hi)
+                squal_k = blk.squal[e - blk.first]
+                check = squal_k < 0
+                j = e + 1
+                continue
             mx, my = src.ground_motion_m(o + (j - 1) * f, o + j * f)
             check = still is not None and not (mx or my)
+            squal_k = -1
             # SQUAL only gates motion: a still frame adds nothing whatever the floor, so it
             # is asked only for frames that moved (the robot stands still half of a run)
             if (mx or my) and src.surface_quality(o + j * f) >= min_squal:
                 self._add_counts(mx, my, cpi, lo, hi)
             j += 1
-        self._squal = src.surface_quality(o + k * f)  # the SQUAL register: the last frame's
+        # the SQUAL register: the last frame's
+        self._squal = squal_k if squal_k >= 0 else src.surface_quality(o + k * f)
         self._frame_k = k
+
+    def _block_at(self, o: int, f: int, j: int) -> FrameBlock | None:
+        """The source's `FrameBlock` holding frame ``j`` (the last one is kept: a drive
+        phase spans many polls), with its per-frame counts at the current resolution."""
+        blk = self._block
+        if blk is None or not (blk.first <= j <= blk.last and blk.o == o and blk.f == f):
+            blk = self._block = self.source.frame_block(o, f, j)  # type: ignore[attr-defined]
+            self._block_counts = None
+        return blk
+
+    def _add_block(self, blk: FrameBlock, j: int, e: int, cpi: int, min_squal: int, lo: int, hi: int) -> None:
+        """Frames ``j..e`` of ``blk`` into the delta buffers, as `_add_counts` frame by frame:
+        a left fold of the same per-frame counts (frames that add nothing add 0.0, which
+        leaves a sum that is never -0.0 as it is), unless a buffer may leave ``[lo, hi)`` on
+        the way (then frame by frame, for the overflow)."""
+        counts = self._block_counts
+        if counts is None or counts[0] != (cpi, min_squal):
+            cx = [P.counts_from_m(m, cpi) if q >= min_squal else 0.0 for m, q in zip(blk.mx, blk.squal, strict=True)]
+            cy = [P.counts_from_m(m, cpi) if q >= min_squal else 0.0 for m, q in zip(blk.my, blk.squal, strict=True)]
+            counts = self._block_counts = ((cpi, min_squal), cx, cy, max(map(abs, cx)), max(map(abs, cy)))
+        _, cx, cy, big_x, big_y = counts
+        s, n = j - blk.first, e - j + 1
+        owed, pos = self.owed, self.position
+        # every partial sum stays within n * the largest count of the start (plus far more
+        # than any rounding): then no frame can reach a buffer's end
+        rx, ry = n * big_x + 1.0, n * big_y + 1.0
+        if lo + rx <= owed[0] < hi - rx and lo + ry <= owed[1] < hi - ry:
+            xs, ys = cx[s : s + n], cy[s : s + n]
+            owed[0], owed[1] = reduce(add, xs, owed[0]), reduce(add, ys, owed[1])
+            pos[0], pos[1] = reduce(add, xs, pos[0]), reduce(add, ys, pos[1])
+            return
+        for i in range(s, s + n):
+            if blk.squal[i] >= min_squal:
+                self._add_counts(blk.mx[i], blk.my[i], cpi, lo, hi)
 
     def _add_counts(self, mx: float, my: float, cpi: int, lo: int, hi: int) -> None:
         """One frame's ground motion (metres) into the delta buffers; counts beyond a full
@@ -325,9 +373,28 @@ class ADNS3080:
             return b"\xff" * len(tx)
         out = bytearray()
         for i, byte in enumerate(tx):
+            phase = self._phase
+            if phase is not None and phase[0] == "burst" and phase[1] == P.MOTION_BURST and phase[2] > 0:
+                out += self._motion_burst_rest(len(tx) - i, t_ns + len(tx) * byte_ns)
+                break
             start = t_ns + i * byte_ns
             out.append(self._byte(start, start + byte_ns, byte, byte_ns))
         return bytes(out)
+
+    def _motion_burst_rest(self, n: int, end: int) -> bytes:
+        """The next ``n`` bytes of a Motion_Burst whose report is latched (its first byte
+        clocked), ending at ``end``, at once: what `_burst_byte` gives byte by byte (the
+        report's next bytes, then 0x00; stale MISO bytes in a burst that failed its timing).
+        Nothing else can happen inside: MOSI is not read, and no timing rule applies
+        between the bytes of a burst."""
+        _, reg, index, ok = self._phase  # type: ignore[misc]
+        self._phase = ("burst", reg, index + n, ok)
+        self._prev_kind, self._prev_end_ns = "r", end
+        if not ok:
+            return bytes((self._miso,)) * n
+        rest = bytes(self._burst[index : index + n]).ljust(n, b"\x00")
+        self._miso = rest[-1]
+        return rest
 
     def _note(self, t_ns: int, kind: str, why: str, **fields: object) -> None:
         self._notes.append(Note(t_ns, kind, {"why": why, **fields}))
@@ -430,21 +497,21 @@ class ADNS3080:
         if self.needs_reset:
             self._latched = [0, 0]
             return self._motion_res_bit()
-        lost = [v for v in self._latched if v]
-        if lost:
-            self._notes.append(Note(t_ns, "truth", {"adns_lost": [v or 0 for v in self._latched]}))
-        ovf = any(self._ovf)
+        latched, owed = self._latched, self.owed
+        if latched[0] or latched[1]:
+            self._notes.append(Note(t_ns, "truth", {"adns_lost": [v or 0 for v in latched]}))
+        ovf = self._ovf[0] or self._ovf[1]
         if ovf:  # what overflowed the buffers since the last report: gone for good
             self._notes.append(Note(t_ns, "truth", {"adns_overflow_lost": list(self.lost)}))
-        self._ovf, self.lost = [False, False], [0, 0]
-        for axis in (0, 1):
-            value = _clamp8(math.floor(self.owed[axis]))
-            self.owed[axis] -= value
-            self._latched[axis] = value
+            self._ovf, self.lost = [False, False], [0, 0]
+        x, y = _clamp8(math.floor(owed[0])), _clamp8(math.floor(owed[1]))
+        owed[0] -= x
+        owed[1] -= y
+        latched[0], latched[1] = x, y
         motion = self._motion_res_bit()
         if ovf:
             motion |= P.MOTION_OVF
-        if ovf or any(self._latched):
+        if ovf or x or y:
             motion |= P.MOTION_MOT
         return motion
 

@@ -91,8 +91,7 @@ class VirtualSpiDev:
         self._speed = 0
         self._cshigh = False
         self._lsbfirst = False
-        self._mismatch_key: tuple[Any, ...] | None = None
-        self._mismatch_why: list[tuple[str, bool]] = []
+        self._plan: tuple[Any, ...] = (None,)  # the last frame's settings and what follows from them (`_make_plan`)
         self._no_cs = False  # True: the transfers leave CS alone (a GPIO chip select, `cs_line`)
         self._threewire = False
         self._loop = False
@@ -195,6 +194,11 @@ class VirtualSpiDev:
             raise TypeError("Empty argument list.")
         if limit is not None and n > limit:
             raise OverflowError(f"Argument list size exceeds {limit} bytes.")
+        if type(values) is list and set(map(type, values)) == {int}:  # the common case, at C speed
+            try:
+                return bytes(values)
+            except ValueError:  # a value outside 0..255: truncated below
+                pass
         out = bytearray()
         for v in values:
             if not isinstance(v, int):
@@ -204,59 +208,80 @@ class VirtualSpiDev:
 
     def _frame(self, tx: bytes, speed_hz: int, delay_usecs: int, bits_per_word: int, op: str) -> bytes:
         """One CS frame: select, clock the bytes, wait delay_usecs, deselect, trace."""
-        speed_hz, delay_usecs = _c_uint(speed_hz, 32), _c_uint(delay_usecs, 16)
-        bits_per_word = _c_uint(bits_per_word, 8)
-        self._check_open()
+        # the common case (plain ints) masked here; anything else through `_c_uint`
+        speed_hz = speed_hz & 0xFFFFFFFF if type(speed_hz) is int else _c_uint(speed_hz, 32)
+        delay_usecs = delay_usecs & 0xFFFF if type(delay_usecs) is int else _c_uint(delay_usecs, 16)
+        bits_per_word = bits_per_word & 0xFF if type(bits_per_word) is int else _c_uint(bits_per_word, 8)
+        if not self._open:
+            self._check_open()
         speed = speed_hz or self._speed or self._default_speed_hz
         bits = bits_per_word or self._bits or 8
-        byte_ns = -(-8 * 1_000_000_000 // speed)
-        t0 = self._clock.now_ns()
-        t_end = t0 + len(tx) * byte_ns
-        t_release = t_end + delay_usecs * 1000
         dev = self._device
-        dev_limit = getattr(self._device, "spi_max_hz", None)
-        key = (self._mode, self._cshigh, bits, self._lsbfirst, speed, self._dev_mode(), self._dev_lsb(), dev_limit)
-        if key != self._mismatch_key:  # the same settings as the last frame: the same findings
-            self._mismatch_key, self._mismatch_why = key, self._mismatch(speed, bits)
-        why = self._mismatch_why
-        garbage = any(fatal for _, fatal in why)
+        key = (
+            self._mode,
+            self._cshigh,
+            bits,
+            self._lsbfirst,
+            speed,
+            getattr(dev, "spi_mode", 0),
+            getattr(dev, "spi_lsb_first", False),
+            getattr(dev, "spi_max_hz", None),
+            self._no_cs,
+            delay_usecs,
+        )
+        plan = self._plan
+        if key != plan[0]:  # the same settings as the last frame: the same findings and fields
+            plan = self._plan = self._make_plan(key, speed, bits, delay_usecs)
+        _, why, garbage, flip, late, byte_ns, fields = plan
+        t0 = self._clock.now_ns()
+        t_release = t0 + len(tx) * byte_ns + delay_usecs * 1000
         if garbage:
             rx = bytes(self._rng.randrange(256) for _ in tx)
         else:
-            flip = self._lsbfirst != self._dev_lsb()
-            if not self._no_cs:
+            no_cs = self._no_cs
+            if not no_cs:
                 dev.select(t0)
             wire = dev.transfer(t0, bytes(_reverse_bits(b) for b in tx) if flip else tx, byte_ns)
-            if not self._no_cs:
+            if not no_cs:
                 dev.deselect(t_release)
-            if (self._mode ^ self._dev_mode()) == 3:
+            if late:
                 wire = self._half_cycle_late(wire)
             rx = bytes(_reverse_bits(b) for b in wire) if flip else wire
         notes = dev.take_notes()
-        if self._trace is not None:
-            # cs: the controller's chip-select line level during the transfer (0 = low, what
-            # an active-low NCS needs; 1 with cshigh; None with no_cs: a GPIO frames it)
-            cs = None if self._no_cs else int(self._cshigh)
-            self._trace.emit(
-                t0,
-                self.port,
-                "spi",
-                op=op,
-                tx=tx,
-                rx=rx,
-                speed_hz=speed,
-                byte_ns=byte_ns,
-                delay_us=delay_usecs,
-                mode=self._mode,
-                cs_change=False,
-                cs=cs,
-            )
-            for w, _ in why:
-                self._trace.emit(t0, self.port, "violation", why=f"spi: {w}")
+        trace = self._trace
+        if trace is not None:
+            trace.emit(t0, self.port, "spi", op=op, tx=tx, rx=rx, **fields)
+            for w in why:
+                trace.emit(t0, self.port, "violation", why=f"spi: {w}")
             for note in notes:
-                self._trace.emit(note.t_ns, self.port, note.kind, **note.fields)
+                trace.emit(note.t_ns, self.port, note.kind, **note.fields)
         self._clock.sleep_ns(t_release - t0)
         return rx
+
+    def _make_plan(self, key: tuple[Any, ...], speed: int, bits: int, delay_usecs: int) -> tuple[Any, ...]:
+        """What every frame with these settings shares: (key, the mismatch findings, fatal,
+        bit order flipped, MISO half a cycle late, the byte time, the ``spi`` event's fields
+        after op/tx/rx, in their order)."""
+        why = self._mismatch(speed, bits)
+        # cs: the controller's chip-select line level during the transfer (0 = low, what
+        # an active-low NCS needs; 1 with cshigh; None with no_cs: a GPIO frames it)
+        fields = {
+            "speed_hz": speed,
+            "byte_ns": -(-8 * 1_000_000_000 // speed),
+            "delay_us": delay_usecs,
+            "mode": self._mode,
+            "cs_change": False,
+            "cs": None if self._no_cs else int(self._cshigh),
+        }
+        return (
+            key,
+            tuple(w for w, _ in why),
+            any(fatal for _, fatal in why),
+            self._lsbfirst != self._dev_lsb(),
+            (self._mode ^ self._dev_mode()) == 3,
+            fields["byte_ns"],
+            fields,
+        )
 
     def _dev_mode(self) -> int:
         return getattr(self._device, "spi_mode", 0)

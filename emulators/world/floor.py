@@ -13,7 +13,10 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any, Protocol
+
+import numpy as np
 
 from emulators import fastpath
 from emulators.world import geometry as geo
@@ -38,6 +41,22 @@ class Floor:
 
 
 Patch = tuple[tuple[float, float, float, float], Any, int]  # (bbox, polygon, squal)
+_EXACT_INT = 1 << 53  # ints below this convert to float64 exactly
+
+
+@dataclass(frozen=True)
+class FrameBlock:
+    """Frames ``first..last`` of period ``f`` from ``o`` (frame i spans ``o + (i-1)f .. o +
+    if``), all inside one drive phase: per frame the sensor's ground motion in its own axes
+    (metres) and the SQUAL at the frame's end, -1 where it did not move (`WorldMotion.frame_block`)."""
+
+    o: int
+    f: int
+    first: int
+    last: int
+    mx: list[float]
+    my: list[float]
+    squal: list[int]
 
 
 def _squal_at(patches: list[Patch], default: int, x_cm: float, y_cm: float) -> int:
@@ -126,26 +145,26 @@ class WorldMotion:
             dy += sy
         return dx / 100.0, dy / 100.0
 
-    def frame_motions(self, o: int, f: int, j: int, k: int) -> tuple[list[tuple[float, float, int]], int]:
-        """Frames ``j..`` of period ``f`` from ``o`` (frame i spans ``o + (i-1)f .. o + if``),
-        as long as each lies inside one drive phase: per frame ``(mx, my, squal)`` equal to
-        ``ground_motion_m`` over it and (where it moved) ``surface_quality`` at its end
-        (squal -1 where it did not move). Stops at frame ``k``, or before a frame that is not
-        inside one phase (the caller takes that one the general way); returns the list and
-        the next frame to do. The fast path only (`_timeline` set)."""
+    def frame_block(self, o: int, f: int, j: int) -> FrameBlock | None:
+        """The frames of period ``f`` from ``o`` that lie inside the drive phase in which
+        frame ``j`` starts, ending before the phase does, if ``j`` is one of them (else
+        None: the caller takes frame ``j`` the general way). Per frame, what
+        `ground_motion_m` and `surface_quality` give for it: computed for the whole phase at
+        once with numpy's elementwise float64 operations, the same IEEE operations in the
+        same order as the per-frame code, so the values are equal, not close (the frame
+        ending exactly at the phase's end is left out: its SQUAL may depend on the phase
+        that follows). The fast path only (`_timeline` set)."""
         phases, _, ends = self._timeline = self.drive._timeline  # type: ignore[attr-defined]
-        out: list[tuple[float, float, int]] = []
         t0 = o + (j - 1) * f
         i = bisect.bisect_right(ends, t0)
         if i >= len(phases):
-            return out, j
+            return None
         p = phases[i]
         a, b = p.t0, p.t1
-        if t0 < a:
-            return out, j
-        last = min(k, (b - o) // f)  # the frames ending by the phase's end
-        if last < j:
-            return out, j
+        first = -((o - a) // f) + 1  # the first frame starting at or after the phase's start
+        last = (b - 1 - o) // f  # the last frame ending before its end
+        if not first <= j <= last or max(abs(o), abs(o + last * f), b - a) >= _EXACT_INT:
+            return None  # (beyond 2**53 ns an int no longer converts to a float exactly)
         consts = self._motion_consts.get(id(p))
         if consts is None:
             consts = self._motion_consts[id(p)] = self._phase_consts(p)
@@ -154,35 +173,26 @@ class WorldMotion:
         if seg is None:
             seg = self._squal_segments[(id(p), False)] = self._segment(a, p, False)
         patches, squal = seg
-        d = b - a
-        mx_cm = self.mount.x_cm
-        f0 = (t0 - a) / d
-        append = out.append
-        for n in range(j, last + 1):
-            t1 = o + n * f
-            f1 = (t1 - a) / d  # inside the phase: already in [0, 1], as frac's clamp leaves it
-            df = f1 - f0
-            f0 = f1
-            if df == 0.0:
-                append((0.0, 0.0, -1))
-                continue
-            if drive:
-                x, y = ux * df, uy * df
-            else:
-                dth = ux * df
-                x, y = uy * dth, mx_cm * dth
-            if rot is None:
-                sx, sy = c * x - s * y, s * x + c * y
-            else:
-                sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[rot]
-            mx, my = (0.0 + sx) / 100.0, (0.0 + sy) / 100.0
-            if not (mx or my):
-                append((mx, my, -1))
-            elif patches is None and t1 < b:
-                append((mx, my, squal))
-            else:
-                append((mx, my, self.surface_quality(t1)))
-        return out, last + 1
+        ts = o + np.arange(first - 1, last + 1, dtype=np.int64) * f  # the frames' edges
+        fr = (ts - a) / (b - a)  # inside the phase: in [0, 1], as `Phase.frac`'s clamp leaves it
+        df = fr[1:] - fr[:-1]
+        if drive:
+            x, y = ux * df, uy * df
+        else:
+            dth = ux * df
+            x, y = uy * dth, self.mount.x_cm * dth
+        if rot is None:
+            sx, sy = c * x - s * y, s * x + c * y
+        else:
+            sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[rot]
+        mx, my = (0.0 + sx) / 100.0, (0.0 + sy) / 100.0
+        moved = ((mx != 0.0) | (my != 0.0)).tolist()
+        if patches is None:
+            squals = [squal if m else -1 for m in moved]
+        else:
+            edges = ts[1:].tolist()
+            squals = [self.surface_quality(t) if m else -1 for m, t in zip(moved, edges, strict=True)]
+        return FrameBlock(o, f, first, last, mx.tolist(), my.tolist(), squals)
 
     def _phase_consts(self, p: Any) -> tuple[Any, ...]:
         """What `sensor_motion_cm` recomputes for phase ``p`` every frame: its vector (a
