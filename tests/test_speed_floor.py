@@ -100,7 +100,7 @@ def test_adns_on_fast_floor_reports_what_it_reports_on_exact_floor():
     st.sampled_from([400, 2000, 6400]),
 )
 def test_adns_batches_equal_the_frame_loop_at_any_poll_times(mount, turn_deg, gaps, fps):
-    """Motion_Burst reports through the per-phase batches (`WorldMotion.frame_motions`)
+    """Motion_Burst reports through the per-phase blocks (`WorldMotion.frame_block`)
     equal the per-frame loop over the exact floor, at random poll times and frame rates."""
     from emulators.devices.adns3080 import ADNS3080Config
 

@@ -36,6 +36,9 @@ from functools import reduce
 from operator import add
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from emulators import fastpath
 from emulators.devices.model import Note
 from emulators.devices.sources import ConstantVelocity, MotionSource
 from protocol import adns3080 as P
@@ -129,6 +132,30 @@ def _first_moving_frame(still: Callable[[int, int], bool], o: int, f: int, j: in
     return k + 1
 
 
+class _Block:
+    """A source's `FrameBlock` with what the model folds from it: per frame the counts at a
+    resolution, 0.0 for a frame that adds none (it did not move, or its SQUAL is under
+    ``min_squal``), and the largest of them per axis; Python lists for ``reduce``."""
+
+    def __init__(self, frames: FrameBlock) -> None:
+        self.frames = frames
+        self.o, self.f, self.first, self.last = frames.o, frames.f, frames.first, frames.last
+        self.squal: list[int] = frames.squal.tolist()
+        self.counts_for: tuple[int, int] | None = None
+        self.cx: list[float] = []
+        self.cy: list[float] = []
+        self.big_x = self.big_y = 0.0
+
+    def set_counts(self, cpi: int, min_squal: int) -> None:
+        seen = self.frames.squal >= min_squal
+        # `counts_from_m` on arrays: its two float operations, elementwise, as on each frame
+        cx = np.where(seen, P.counts_from_m(self.frames.mx, cpi), 0.0)  # type: ignore[arg-type]
+        cy = np.where(seen, P.counts_from_m(self.frames.my, cpi), 0.0)  # type: ignore[arg-type]
+        self.cx, self.cy = cx.tolist(), cy.tolist()
+        self.big_x, self.big_y = float(np.abs(cx).max()), float(np.abs(cy).max())
+        self.counts_for = (cpi, min_squal)
+
+
 def _clamp8(value: int) -> int:
     return max(-128, min(127, value))
 
@@ -151,11 +178,14 @@ class ADNS3080:
         self._reset_high_since: int | None = None
         self._ready_ns = 0  # accesses before this violate the reset timing
         self._bexit_from: int | None = None  # NCS went high at the end of a burst then
-        self._block: FrameBlock | None = None  # the source's frames of one drive phase (fast path)
-        self._block_counts: tuple | None = None  # ((cpi, min_squal), counts x, counts y, max |x|, max |y|)
+        self._block: _Block | None = None  # the source's frames of one drive phase (fast path)
         # skip still frames in closed form when the source has ``still_between`` (False: the
         # per-frame loop for every frame, the reference the tests compare against)
         self.closed_form = True
+        # the fast path (emulators/fastpath.py; off with SONARHIL_EXACT=1): a drive phase's
+        # frames from the source's `FrameBlock` (a fast floor's), a latched Motion_Burst's
+        # remaining bytes as one slice; the same bytes, notes and state as byte by byte
+        self.fast = not fastpath.exact()
         self._power_on(0)
 
     # -- state -------------------------------------------------------------------------
@@ -226,7 +256,7 @@ class ADNS3080:
         check = still is not None  # look for a still run here (at the start, after a still frame)
         # the fast path (not with SONARHIL_EXACT=1): the frames inside one drive phase from
         # a `FrameBlock`, the same numbers as frame by frame
-        fast = still is not None and getattr(src, "_timeline", None) is not None
+        fast = self.fast and still is not None and getattr(src, "_timeline", None) is not None
         squal_k = -1  # the SQUAL at frame k's end, when a block has it
         j = self._frame_k + 1
         while j <= k:
@@ -257,39 +287,36 @@ class ADNS3080:
         self._squal = squal_k if squal_k >= 0 else src.surface_quality(o + k * f)
         self._frame_k = k
 
-    def _block_at(self, o: int, f: int, j: int) -> FrameBlock | None:
+    def _block_at(self, o: int, f: int, j: int) -> _Block | None:
         """The source's `FrameBlock` holding frame ``j`` (the last one is kept: a drive
         phase spans many polls), with its per-frame counts at the current resolution."""
         blk = self._block
         if blk is None or not (blk.first <= j <= blk.last and blk.o == o and blk.f == f):
-            blk = self._block = self.source.frame_block(o, f, j)  # type: ignore[attr-defined]
-            self._block_counts = None
+            frames = self.source.frame_block(o, f, j)  # type: ignore[attr-defined]
+            blk = self._block = None if frames is None else _Block(frames)
         return blk
 
-    def _add_block(self, blk: FrameBlock, j: int, e: int, cpi: int, min_squal: int, lo: int, hi: int) -> None:
+    def _add_block(self, blk: _Block, j: int, e: int, cpi: int, min_squal: int, lo: int, hi: int) -> None:
         """Frames ``j..e`` of ``blk`` into the delta buffers, as `_add_counts` frame by frame:
         a left fold of the same per-frame counts (frames that add nothing add 0.0, which
         leaves a sum that is never -0.0 as it is), unless a buffer may leave ``[lo, hi)`` on
         the way (then frame by frame, for the overflow)."""
-        counts = self._block_counts
-        if counts is None or counts[0] != (cpi, min_squal):
-            cx = [P.counts_from_m(m, cpi) if q >= min_squal else 0.0 for m, q in zip(blk.mx, blk.squal, strict=True)]
-            cy = [P.counts_from_m(m, cpi) if q >= min_squal else 0.0 for m, q in zip(blk.my, blk.squal, strict=True)]
-            counts = self._block_counts = ((cpi, min_squal), cx, cy, max(map(abs, cx)), max(map(abs, cy)))
-        _, cx, cy, big_x, big_y = counts
+        if blk.counts_for != (cpi, min_squal):
+            blk.set_counts(cpi, min_squal)
         s, n = j - blk.first, e - j + 1
         owed, pos = self.owed, self.position
         # every partial sum stays within n * the largest count of the start (plus far more
         # than any rounding): then no frame can reach a buffer's end
-        rx, ry = n * big_x + 1.0, n * big_y + 1.0
+        rx, ry = n * blk.big_x + 1.0, n * blk.big_y + 1.0
         if lo + rx <= owed[0] < hi - rx and lo + ry <= owed[1] < hi - ry:
-            xs, ys = cx[s : s + n], cy[s : s + n]
+            xs, ys = blk.cx[s : s + n], blk.cy[s : s + n]
             owed[0], owed[1] = reduce(add, xs, owed[0]), reduce(add, ys, owed[1])
             pos[0], pos[1] = reduce(add, xs, pos[0]), reduce(add, ys, pos[1])
             return
+        mx, my = blk.frames.mx, blk.frames.my
         for i in range(s, s + n):
             if blk.squal[i] >= min_squal:
-                self._add_counts(blk.mx[i], blk.my[i], cpi, lo, hi)
+                self._add_counts(float(mx[i]), float(my[i]), cpi, lo, hi)
 
     def _add_counts(self, mx: float, my: float, cpi: int, lo: int, hi: int) -> None:
         """One frame's ground motion (metres) into the delta buffers; counts beyond a full
@@ -374,7 +401,7 @@ class ADNS3080:
         out = bytearray()
         for i, byte in enumerate(tx):
             phase = self._phase
-            if phase is not None and phase[0] == "burst" and phase[1] == P.MOTION_BURST and phase[2] > 0:
+            if phase is not None and phase[0] == "burst" and phase[1] == P.MOTION_BURST and phase[2] > 0 and self.fast:
                 out += self._motion_burst_rest(len(tx) - i, t_ns + len(tx) * byte_ns)
                 break
             start = t_ns + i * byte_ns
@@ -475,8 +502,8 @@ class ADNS3080:
         if reg == P.MOTION_BURST:
             if index == 0:
                 self._advance(start)
-                motion = self._latch(start)
-                dx, dy = self._take_delta(0), self._take_delta(1)
+                motion, dx, dy = self._latch(start)
+                self._latched = [None, None]  # both deltas taken (`_take_delta`) by this burst
                 self._burst = [
                     motion,
                     dx & 0xFF,
@@ -493,10 +520,11 @@ class ADNS3080:
         return value
 
     # -- registers ---------------------------------------------------------------------
-    def _latch(self, t_ns: int) -> int:
+    def _latch(self, t_ns: int) -> tuple[int, int, int]:
+        """Latch a report: (Motion, the deltas now latched for Delta_X and Delta_Y)."""
         if self.needs_reset:
             self._latched = [0, 0]
-            return self._motion_res_bit()
+            return self._motion_res_bit(), 0, 0
         latched, owed = self._latched, self.owed
         if latched[0] or latched[1]:
             self._notes.append(Note(t_ns, "truth", {"adns_lost": [v or 0 for v in latched]}))
@@ -504,7 +532,9 @@ class ADNS3080:
         if ovf:  # what overflowed the buffers since the last report: gone for good
             self._notes.append(Note(t_ns, "truth", {"adns_overflow_lost": list(self.lost)}))
             self._ovf, self.lost = [False, False], [0, 0]
-        x, y = _clamp8(math.floor(owed[0])), _clamp8(math.floor(owed[1]))
+        x, y = math.floor(owed[0]), math.floor(owed[1])
+        x = -128 if x < -128 else (127 if x > 127 else x)  # _clamp8, inline: once a poll
+        y = -128 if y < -128 else (127 if y > 127 else y)
         owed[0] -= x
         owed[1] -= y
         latched[0], latched[1] = x, y
@@ -513,7 +543,7 @@ class ADNS3080:
             motion |= P.MOTION_OVF
         if ovf or x or y:
             motion |= P.MOTION_MOT
-        return motion
+        return motion, x, y
 
     def _motion_res_bit(self) -> int:
         return P.MOTION_RES if self.cpi == 1600 else 0
@@ -538,7 +568,7 @@ class ADNS3080:
         if reg == P.REVISION_ID:
             return P.REVISION_ID_VALUE
         if reg == P.MOTION:
-            return self._latch(t_ns)
+            return self._latch(t_ns)[0]
         if reg in (P.DELTA_X, P.DELTA_Y):
             return self._take_delta(reg - P.DELTA_X) & 0xFF
         if reg == P.SQUAL:

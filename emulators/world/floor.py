@@ -48,15 +48,16 @@ _EXACT_INT = 1 << 53  # ints below this convert to float64 exactly
 class FrameBlock:
     """Frames ``first..last`` of period ``f`` from ``o`` (frame i spans ``o + (i-1)f .. o +
     if``), all inside one drive phase: per frame the sensor's ground motion in its own axes
-    (metres) and the SQUAL at the frame's end, -1 where it did not move (`WorldMotion.frame_block`)."""
+    (metres) and the SQUAL at the frame's end, -1 where it did not move (`WorldMotion.frame_block`):
+    float64 and int arrays, index ``i`` for frame ``first + i``."""
 
     o: int
     f: int
     first: int
     last: int
-    mx: list[float]
-    my: list[float]
-    squal: list[int]
+    mx: np.ndarray
+    my: np.ndarray
+    squal: np.ndarray
 
 
 def _squal_at(patches: list[Patch], default: int, x_cm: float, y_cm: float) -> int:
@@ -186,13 +187,14 @@ class WorldMotion:
         else:
             sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[rot]
         mx, my = (0.0 + sx) / 100.0, (0.0 + sy) / 100.0
-        moved = ((mx != 0.0) | (my != 0.0)).tolist()
+        moved = (mx != 0.0) | (my != 0.0)
         if patches is None:
-            squals = [squal if m else -1 for m in moved]
+            squals = np.where(moved, squal, -1)
         else:
-            edges = ts[1:].tolist()
-            squals = [self.surface_quality(t) if m else -1 for m, t in zip(moved, edges, strict=True)]
-        return FrameBlock(o, f, first, last, mx.tolist(), my.tolist(), squals)
+            squals = np.full(len(moved), -1)
+            for i in np.flatnonzero(moved).tolist():
+                squals[i] = self.surface_quality(int(ts[i + 1]))
+        return FrameBlock(o, f, first, last, mx, my, squals)
 
     def _phase_consts(self, p: Any) -> tuple[Any, ...]:
         """What `sensor_motion_cm` recomputes for phase ``p`` every frame: its vector (a
