@@ -42,6 +42,7 @@ class Floor:
 
 Patch = tuple[tuple[float, float, float, float], Any, int]  # (bbox, polygon, squal)
 _EXACT_INT = 1 << 53  # ints below this convert to float64 exactly
+BLOCK_FRAMES = 4096  # frames a `FrameBlock` holds at most (2 s at 2000 fps): a long phase in pieces, memory bounded
 
 
 @dataclass(frozen=True)
@@ -147,14 +148,14 @@ class WorldMotion:
         return dx / 100.0, dy / 100.0
 
     def frame_block(self, o: int, f: int, j: int) -> FrameBlock | None:
-        """The frames of period ``f`` from ``o`` that lie inside the drive phase in which
-        frame ``j`` starts, ending before the phase does, if ``j`` is one of them (else
-        None: the caller takes frame ``j`` the general way). Per frame, what
-        `ground_motion_m` and `surface_quality` give for it: computed for the whole phase at
-        once with numpy's elementwise float64 operations, the same IEEE operations in the
-        same order as the per-frame code, so the values are equal, not close (the frame
-        ending exactly at the phase's end is left out: its SQUAL may depend on the phase
-        that follows). The fast path only (`_timeline` set)."""
+        """Frames ``j..`` of period ``f`` from ``o`` (at most `BLOCK_FRAMES`) that lie inside
+        the drive phase in which frame ``j`` starts, ending before the phase does, if ``j``
+        is one of them (else None: the caller takes frame ``j`` the general way). Per frame,
+        what `ground_motion_m` and `surface_quality` give for it: computed at once with
+        numpy's elementwise float64 operations, the same IEEE operations in the same order
+        as the per-frame code, so the values are equal, not close (the frame ending exactly
+        at the phase's end is left out: its SQUAL may depend on the phase that follows).
+        The fast path only (`_timeline` set)."""
         phases, _, ends = self._timeline = self.drive._timeline  # type: ignore[attr-defined]
         t0 = o + (j - 1) * f
         i = bisect.bisect_right(ends, t0)
@@ -166,6 +167,7 @@ class WorldMotion:
         last = (b - 1 - o) // f  # the last frame ending before its end
         if not first <= j <= last or max(abs(o), abs(o + last * f), b - a) >= _EXACT_INT:
             return None  # (beyond 2**53 ns an int no longer converts to a float exactly)
+        first, last = j, min(last, j + BLOCK_FRAMES - 1)  # a frame's numbers do not depend on where a block starts
         consts = self._motion_consts.get(id(p))
         if consts is None:
             consts = self._motion_consts[id(p)] = self._phase_consts(p)
