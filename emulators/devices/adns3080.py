@@ -137,8 +137,8 @@ class _Block:
     resolution, 0.0 for a frame that adds none (it did not move, or its SQUAL is under
     ``min_squal``), and the largest of them per axis; Python lists for ``reduce``."""
 
-    def __init__(self, frames: FrameBlock) -> None:
-        self.frames = frames
+    def __init__(self, frames: FrameBlock, source: MotionSource) -> None:
+        self.frames, self.source = frames, source
         self.o, self.f, self.first, self.last = frames.o, frames.f, frames.first, frames.last
         self.squal: list[int] = frames.squal.tolist()
         self.counts_for: tuple[int, int] | None = None
@@ -290,10 +290,10 @@ class ADNS3080:
     def _block_at(self, o: int, f: int, j: int) -> _Block | None:
         """The source's `FrameBlock` holding frame ``j`` (the last one is kept: a drive
         phase spans many polls), with its per-frame counts at the current resolution."""
-        blk = self._block
-        if blk is None or not (blk.first <= j <= blk.last and blk.o == o and blk.f == f):
-            frames = self.source.frame_block(o, f, j)  # type: ignore[attr-defined]
-            blk = self._block = None if frames is None else _Block(frames)
+        blk, src = self._block, self.source
+        if blk is None or not (blk.first <= j <= blk.last and blk.o == o and blk.f == f and blk.source is src):
+            frames = src.frame_block(o, f, j)  # type: ignore[attr-defined]
+            blk = self._block = None if frames is None else _Block(frames, src)
         return blk
 
     def _add_block(self, blk: _Block, j: int, e: int, cpi: int, min_squal: int, lo: int, hi: int) -> None:
