@@ -81,6 +81,15 @@ _STORED_DEFAULTS = {
 }
 
 
+# the least time from the end of one access to the next (previous + this kind: r/w)
+_ACCESS_GAPS = {
+    "ww": ("tSWW", P.T_SWW_NS),
+    "wr": ("tSWR", P.T_SWR_NS),
+    "rw": ("tSRW", P.T_SRW_NS),
+    "rr": ("tSRR", P.T_SRR_NS),
+}
+
+
 @dataclass
 class ADNS3080Config:
     frame_rate_hz: int = 2000  # the automatic frame rate (held inside the frame-period bounds)
@@ -433,12 +442,9 @@ class ADNS3080:
             )
             return False
         if self._prev_kind is not None:
-            need = {("w", "w"): P.T_SWW_NS, ("w", "r"): P.T_SWR_NS, ("r", "w"): P.T_SRW_NS, ("r", "r"): P.T_SRR_NS}[
-                (self._prev_kind, kind)
-            ]
+            name, need = _ACCESS_GAPS[self._prev_kind + kind]
             gap = start - self._prev_end_ns
             if gap < need:
-                name = {"ww": "tSWW", "wr": "tSWR", "rw": "tSRW", "rr": "tSRR"}[self._prev_kind + kind]
                 self._note(
                     start, "violation", f"adns3080: {name}: {gap} ns < {need} ns before access to {reg:#04x}", reg=reg
                 )
