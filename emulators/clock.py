@@ -134,7 +134,12 @@ class VirtualClock(Clock):
             self._run_next()
 
     def sleep_ns(self, dt_ns: int) -> None:
-        self.advance_to(self._now + max(0, int(dt_ns)))
+        t = self._now + max(0, dt_ns if type(dt_ns) is int else int(dt_ns))
+        queue = self._queue
+        if not queue or queue[0][0] > t:  # nothing due (a cancelled head is later still): just stand there
+            self._now = t
+            return
+        self.advance_to(t)
 
     def run_until_idle(self, limit_ns: int | None = None) -> None:
         """Run until nothing is scheduled (or until `limit_ns`, for self-rescheduling models)."""

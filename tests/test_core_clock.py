@@ -29,6 +29,28 @@ def test_cancelled_callbacks_never_run(times, data):
     assert sorted(ran) == sorted(set(range(len(times))) - cancelled)
 
 
+@given(
+    st.lists(st.integers(min_value=0, max_value=200), max_size=12),
+    st.lists(st.integers(min_value=-3, max_value=60), min_size=1, max_size=12),
+    st.data(),
+)
+def test_sleeps_run_exactly_the_due_uncancelled_events_at_their_instants(times, sleeps, data):
+    # the reference: an event runs in the first sleep whose end is at or after its time
+    clock = VirtualClock()
+    ran = []
+    handles = [clock.call_at(t, lambda i=i: ran.append((i, clock.now_ns()))) for i, t in enumerate(times)]
+    cancelled = data.draw(st.sets(st.integers(0, len(times) - 1))) if times else set()
+    for i in cancelled:
+        clock.cancel(handles[i])
+    now = 0
+    for dt in sleeps:
+        now += max(0, dt)
+        clock.sleep_ns(dt)
+        assert clock.now_ns() == now
+        due = sorted((t, i) for i, t in enumerate(times) if t <= now and i not in cancelled)
+        assert ran == [(i, t) for t, i in due]
+
+
 def test_sleep_advances_exactly_and_runs_due_events():
     clock = VirtualClock()
     seen = []
