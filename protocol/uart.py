@@ -18,6 +18,7 @@ from __future__ import annotations
 import bisect
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 NS_PER_S = 1_000_000_000
@@ -32,7 +33,11 @@ class LineConfigError(ValueError):
 
 @dataclass(frozen=True)
 class LineConfig:
-    """Baud rate, data bits (5..8), parity ("N"one, "E"ven, "O"dd, "M"ark, "S"pace), stop bits."""
+    """Baud rate, data bits (5..8), parity ("N"one, "E"ven, "O"dd, "M"ark, "S"pace), stop bits.
+
+    The derived figures (``bit_ns``, ``byte_ns``, ...) are cached on the instance: the fields
+    are frozen, and a serial line asks for them at every byte.
+    """
 
     baud: int
     bits: int = 8
@@ -65,32 +70,37 @@ class LineConfig:
                 raise
         raise LineConfigError(f"line settings must look like '9600 8N2', got {text!r}")
 
-    @property
+    @cached_property
     def parity_bits(self) -> int:
         return 0 if self.parity == "N" else 1
 
-    @property
+    @cached_property
     def frame_bits(self) -> float:
         """Bits in one frame: start + data + parity + stop (11 for 8N2)."""
         return 1 + self.bits + self.parity_bits + self.stop
 
-    @property
+    @cached_property
     def bit_ns(self) -> float:
         return NS_PER_S / self.baud
 
-    @property
+    @cached_property
     def byte_ns(self) -> int:
         """One frame's duration in integer ns (1_145_833 for 9600 8N2)."""
         return round(self.frame_bits * NS_PER_S / self.baud)
 
-    @property
+    @cached_property
     def stop_sample_ns(self) -> int:
         """From a frame's falling edge to the middle of its first stop bit, where a receiver decides."""
         return round((1 + self.bits + self.parity_bits + 0.5) * self.bit_ns)
 
-    @property
+    @cached_property
     def mask(self) -> int:
         return (1 << self.bits) - 1
+
+    @cached_property
+    def _frame_timing(self) -> _Timing:
+        """The frame timing a receiver and `frame_starts` use (`_timing`, kept on the instance)."""
+        return _timing(self)
 
     def describe(self) -> str:
         stop = "1.5" if self.stop == 1.5 else str(self.stop)
@@ -125,7 +135,7 @@ def frame_starts(count: int, config: LineConfig, start_ns: int, gap_ns: int = 0)
     """Start instants of ``count`` back-to-back frames with ``gap_ns`` idle between them."""
     if gap_ns < 0:
         raise ValueError(f"gap_ns must be >= 0, got {gap_ns}")
-    period = config.frame_bits * config.bit_ns + gap_ns
+    period = config._frame_timing.period + gap_ns
     return [start_ns + round(i * period) for i in range(count)]
 
 
@@ -166,11 +176,49 @@ class RxItem(NamedTuple):
         return not (self.framing_error or self.parity_error or self.is_break)
 
 
-def _offsets(config: LineConfig) -> tuple[list[int], int]:
-    """Sample offsets from the falling edge (start, data.., parity, first stop) and frame length."""
+class _Timing(NamedTuple):
+    """A line configuration's frame timing, the same for every frame it sends or receives."""
+
+    offsets: tuple[int, ...]  # sample offsets from the falling edge: start, data.., parity, first stop
+    frame_ns: int  # one frame (`LineConfig.byte_ns`)
+    period: float  # frame_bits * bit_ns: the float that `frame_starts` multiplies
+    rises: dict[int, int]  # value -> offset of the frame's last rise to idle (filled as values come)
+
+
+def _compute_timing(config: LineConfig) -> _Timing:
     bit = config.bit_ns
     n = 1 + config.bits + config.parity_bits + 1
-    return [round((k + 0.5) * bit) for k in range(n)], config.byte_ns
+    offsets = tuple(round((k + 0.5) * bit) for k in range(n))
+    return _Timing(offsets, config.byte_ns, config.frame_bits * config.bit_ns, {})
+
+
+_TIMINGS: dict[LineConfig, _Timing] = {}
+_TIMINGS_MAX = 256  # a fuzz run may try many settings: a bounded cache, emptied when full
+
+
+def _timing(config: LineConfig) -> _Timing:
+    """`_compute_timing` cached by configuration (a frozen, hashable value): a receiver asks at
+    every frame and every decode, and the offsets are a dozen float roundings."""
+    t = _TIMINGS.get(config)
+    if t is None:
+        if len(_TIMINGS) >= _TIMINGS_MAX:
+            _TIMINGS.clear()
+        t = _TIMINGS[config] = _compute_timing(config)
+    return t
+
+
+def _last_rise_ns(value: int, config: LineConfig) -> int:
+    """Offset from a frame's falling edge to its last transition, the rise back to idle (the
+    last transition `encode` makes for ``value``): one bit after its last low bit."""
+    levels = frame_levels(value, config)
+    last_low = len(levels) - 1 - levels[::-1].index(0)
+    return round((last_low + 1) * config.bit_ns)
+
+
+def _offsets(config: LineConfig) -> tuple[tuple[int, ...], int]:
+    """Sample offsets from the falling edge (start, data.., parity, first stop) and frame length."""
+    t = config._frame_timing
+    return t.offsets, t.frame_ns
 
 
 class UartReceiver:
@@ -227,7 +275,7 @@ class UartReceiver:
             return
         if (
             self.fast
-            and sender == self.config
+            and (sender is self.config or sender == self.config)
             and self._state == self._HUNT
             and (not self._times or self._times[-1] <= self._from)
             and (self._levels[-1] if self._levels else self._base_level) == 1
@@ -235,15 +283,18 @@ class UartReceiver:
             and start_ns >= self._last_t
             and (not self._ready or self._ready[-1].t_ns < start_ns)
         ):
-            offsets, _ = _offsets(sender)
-            stop_off = offsets[-1]
+            timing = sender._frame_timing
+            stop_off = timing.offsets[-1]
             starts = frame_starts(len(data), sender, start_ns, gap_ns)
             mask = sender.mask
-            self._ready.extend(RxItem(v & mask, t0 + stop_off) for v, t0 in zip(data, starts))
+            self._ready.extend([RxItem(v & mask, t0 + stop_off) for v, t0 in zip(data, starts)])
             self._from = starts[-1] + stop_off
-            # the line returns high at the stop bit of the last frame
-            last = encode(bytes([data[-1] & 0xFF]), sender, starts[-1])
-            self._last_t = max(self._last_t, last[-1][0] if last else starts[-1])
+            # the line's last transition: the last frame's rise to idle (what `encode` ends with)
+            last = data[-1] & 0xFF
+            rise = timing.rises.get(last)
+            if rise is None:
+                rise = timing.rises[last] = _last_rise_ns(last, sender)
+            self._last_t = max(self._last_t, starts[-1] + rise)
             return
         self.feed(encode(data, sender, start_ns, gap_ns))
 
@@ -277,6 +328,8 @@ class UartReceiver:
             if rise is None:
                 return None
             edge = self._next_edge(rise, 0)
+        elif self._idle():
+            return None
         else:
             edge = self._next_edge(self._from, 0)
         if edge is None:
@@ -285,6 +338,11 @@ class UartReceiver:
         if self._horizon <= edge + offsets[-1]:
             return edge + offsets[-1] + 1
         return edge + frame + 1  # waiting to tell a break from a zero with a bad stop bit
+
+    def _idle(self) -> bool:
+        """Hunting with no transition at or after where the search resumes: nothing to decide
+        (what `_next_edge` would find, asked at every poll of an idle line without a search)."""
+        return self._state == self._HUNT and (not self._times or self._times[-1] < self._from)
 
     def pending(self) -> bool:
         """Whether characters may still come out of what was fed (line not idle-high)."""
@@ -295,7 +353,7 @@ class UartReceiver:
         out: list[RxItem] = []
         while self._ready and self._ready[0].t_ns < horizon_ns:
             out.append(self._ready.pop(0))
-        if self._ready:
+        if self._ready or self._idle():
             return out
         offsets, frame = _offsets(self.config)
         cfg = self.config

@@ -204,6 +204,7 @@ class TicMachine(RuleBasedStateMachine):
     def agrees(self):
         if not hasattr(self, "ctl"):
             return
+        assert self.ctl.next_deadline() == self.ctl._deadline()  # the kept deadline is never stale
         v = self.ctl.variables(self.t)
         assert v[P.Var.OPERATION_STATE] == self.ref.state()
         assert P.decode_field(P.Var.ERROR_STATUS, v[2:]) == self.ref.errors()

@@ -18,6 +18,7 @@ import bisect
 import math
 import threading
 from dataclasses import dataclass, field, replace
+from types import SimpleNamespace
 from typing import Any
 
 from emulators.devices.model import Emit, Note
@@ -300,6 +301,35 @@ SERIAL_ERROR_BITS = {
 _HISTORY = 256
 
 
+# `TicController.variables` names its fields through plain ints and module constants: an
+# IntEnum member looked up on its class costs a descriptor call (Python 3.11), about thirty of
+# them a block read
+_VAR = SimpleNamespace(**{v.name: int(v) for v in P.Var})
+_UNENERGIZED = (P.OperationState.RESET, P.OperationState.DEENERGIZED)
+_TARGET_POSITION_MODE = P.PlanningMode.TARGET_POSITION
+_INPUT_STATE = {P.PlanningMode.OFF: 2, P.PlanningMode.TARGET_POSITION: 3, P.PlanningMode.TARGET_VELOCITY: 4}
+
+_SPAN_FIELDS: dict[tuple[int, int], tuple[int, ...]] = {}
+_SPAN_FIELDS_MAX = 1024  # the drivers read a few spans; a fuzz may ask many: bounded, emptied when full
+
+
+def _overlapping(offsets: Any, span: tuple[int, int]) -> tuple[int, ...]:
+    """The variable offsets among ``offsets`` whose fields overlap ``span`` = (start, end)."""
+    lo, hi = span
+    return tuple(int(o) for o in offsets if o < hi and o + P.VAR_LAYOUT[o][0] > lo)
+
+
+def _span_fields(values: dict[int, int], span: tuple[int, int]) -> tuple[int, ...]:
+    """`_overlapping` for `TicController.variables`, cached by span: its fields (the keys of
+    ``values``) are the same at every read, and a poll reads the same span again and again."""
+    fields = _SPAN_FIELDS.get(span)
+    if fields is None:
+        if len(_SPAN_FIELDS) >= _SPAN_FIELDS_MAX:
+            _SPAN_FIELDS.clear()
+        fields = _SPAN_FIELDS[span] = _overlapping(values, span)
+    return fields
+
+
 class TicController:
     """The Tic core. Every method takes the instant of the event (``t_ns``, monotonic;
     an earlier time is treated as the latest one seen). Thread-safe."""
@@ -309,6 +339,7 @@ class TicController:
         self.seed = seed  # the model is deterministic; kept for the rig's bookkeeping
         self._lock = threading.RLock()
         self._notes: list[Note] = []
+        self._deadline_ns: int | None = None  # `_deadline()`, kept by `_update_errors`
         self._power_up(0, P.RESET_POWER_UP)
 
     # -- power-up / reset
@@ -440,6 +471,7 @@ class TicController:
         self._set_error(P.ErrorBit.SAFE_START_VIOLATION, self.config.safe_start and self._safe_start_latch)
         old, new = self._state, self._compute_state()
         self._state = new
+        self._deadline_ns = self._deadline()
         if old == new:
             return
         if new in (P.OperationState.RESET, P.OperationState.DEENERGIZED):
@@ -460,14 +492,16 @@ class TicController:
         return self._last_keepalive + self.command_timeout_ns
 
     def next_deadline(self) -> int | None:
-        with self._lock:
-            return self._deadline()
+        # `_deadline()` as of the last input: every input ends in `_update_errors`, which
+        # refreshes it (tests/test_speed_uart_tic.py checks it after random inputs). One
+        # attribute, so no lock: a reader sees the deadline before or after an input, whole.
+        return self._deadline_ns
 
     def advance(self, t_ns: int) -> int:
         """Apply every time-driven event due by ``t_ns``; returns the effective time."""
         with self._lock:
             t_ns = max(int(t_ns), self._t)
-            deadline = self._deadline()
+            deadline = self._deadline_ns
             if deadline is not None and deadline <= t_ns:
                 self._commit_slips(deadline)  # before the timeout replaces the profile
                 self._set_error(P.ErrorBit.COMMAND_TIMEOUT)
@@ -479,7 +513,9 @@ class TicController:
                     )
                 )
                 self._update_errors(deadline)
-            self._commit_slips(t_ns)
+            prof = self._epochs[-1].profile
+            if prof.noted < len(prof.slips):  # the usual case, no missed steps: no call
+                self._commit_slips(t_ns)
             self._t = t_ns
             return t_ns
 
@@ -502,6 +538,8 @@ class TicController:
             )
 
     def take_notes(self) -> list[Note]:
+        if not self._notes:  # asked after every byte; a note added meanwhile waits for the next ask
+            return []
         with self._lock:
             notes, self._notes = self._notes, []
             return notes
@@ -695,7 +733,7 @@ class TicController:
         with self._lock:
             t_ns = self.advance(t_ns)
             x, v = self._epoch.profile.state(t_ns)
-            energized = self._state not in (P.OperationState.RESET, P.OperationState.DEENERGIZED)
+            energized = self._state not in _UNENERGIZED
             misc = (
                 (P.MISC_ENERGIZED if energized else 0)
                 | (P.MISC_POSITION_UNCERTAIN if self.position_uncertain else 0)
@@ -703,43 +741,35 @@ class TicController:
             )
             pos = _wrap32(_round(x))
             values = {
-                P.Var.OPERATION_STATE: int(self._state),
-                P.Var.MISC_FLAGS1: misc,
-                P.Var.ERROR_STATUS: self.errors & 0xFFFF,
-                P.Var.ERRORS_OCCURRED: self.errors_occurred & 0xFFFFFFFF,
-                P.Var.PLANNING_MODE: int(self.planning),
-                P.Var.TARGET_POSITION: self.target_position,
-                P.Var.TARGET_VELOCITY: self.target_velocity,
-                P.Var.STARTING_SPEED: self.starting_speed,
-                P.Var.MAX_SPEED: self.max_speed,
-                P.Var.MAX_DECEL: self.max_decel,
-                P.Var.MAX_ACCEL: self.max_accel,
-                P.Var.CURRENT_POSITION: pos,
-                P.Var.CURRENT_VELOCITY: max(-P.MAX_SPEED_LIMIT, min(P.MAX_SPEED_LIMIT, P.steps_s_to_speed(v))),
-                P.Var.ACTING_TARGET_POSITION: self.target_position
-                if self.planning == P.PlanningMode.TARGET_POSITION
-                else pos,
-                P.Var.TIME_SINCE_LAST_STEP: 0,
-                P.Var.DEVICE_RESET: self.device_reset,
-                P.Var.VIN_VOLTAGE: self.config.vin_mv,
-                P.Var.UP_TIME: ((t_ns - self._t_boot) // 1_000_000) & 0xFFFFFFFF,
-                P.Var.STEP_MODE: self.step_mode,
-                P.Var.CURRENT_LIMIT: self.current_limit & 0xFF,
-                P.Var.DECAY_MODE: self.decay_mode & 0xFF,
-                P.Var.INPUT_STATE: {
-                    P.PlanningMode.OFF: 2,
-                    P.PlanningMode.TARGET_POSITION: 3,
-                    P.PlanningMode.TARGET_VELOCITY: 4,
-                }[self.planning],
+                _VAR.OPERATION_STATE: int(self._state),
+                _VAR.MISC_FLAGS1: misc,
+                _VAR.ERROR_STATUS: self.errors & 0xFFFF,
+                _VAR.ERRORS_OCCURRED: self.errors_occurred & 0xFFFFFFFF,
+                _VAR.PLANNING_MODE: int(self.planning),
+                _VAR.TARGET_POSITION: self.target_position,
+                _VAR.TARGET_VELOCITY: self.target_velocity,
+                _VAR.STARTING_SPEED: self.starting_speed,
+                _VAR.MAX_SPEED: self.max_speed,
+                _VAR.MAX_DECEL: self.max_decel,
+                _VAR.MAX_ACCEL: self.max_accel,
+                _VAR.CURRENT_POSITION: pos,
+                _VAR.CURRENT_VELOCITY: max(-P.MAX_SPEED_LIMIT, min(P.MAX_SPEED_LIMIT, P.steps_s_to_speed(v))),
+                _VAR.ACTING_TARGET_POSITION: self.target_position if self.planning == _TARGET_POSITION_MODE else pos,
+                _VAR.TIME_SINCE_LAST_STEP: 0,
+                _VAR.DEVICE_RESET: self.device_reset,
+                _VAR.VIN_VOLTAGE: self.config.vin_mv,
+                _VAR.UP_TIME: ((t_ns - self._t_boot) // 1_000_000) & 0xFFFFFFFF,
+                _VAR.STEP_MODE: self.step_mode,
+                _VAR.CURRENT_LIMIT: self.current_limit & 0xFF,
+                _VAR.DECAY_MODE: self.decay_mode & 0xFF,
+                _VAR.INPUT_STATE: _INPUT_STATE[self.planning],
             }
-            for offset in P.UNAVAILABLE_INPUTS:  # nothing behind them in serial control mode
-                values[offset] = P.INPUT_NULL
+            for unavailable in P.UNAVAILABLE_INPUTS:  # nothing behind them in serial control mode
+                values[unavailable] = P.INPUT_NULL
             image = bytearray(P.VARIABLES_SIZE)
-            lo, hi = span if span is not None else (0, P.VARIABLES_SIZE)
-            for offset, val in values.items():
-                if offset < hi and offset + P.VAR_LAYOUT[offset][0] > lo:
-                    raw = P.field_bytes(offset, val)
-                    image[offset : offset + len(raw)] = raw
+            for offset in _span_fields(values, (0, P.VARIABLES_SIZE) if span is None else span):
+                raw = P.field_bytes(offset, values[offset])
+                image[offset : offset + len(raw)] = raw
             return bytes(image)
 
     def settings_image(self) -> bytes:
@@ -874,13 +904,14 @@ class TicSerial:
 
     def take_notes(self) -> list[Note]:
         """This front end's notes, then the controller's (shared with `TicI2C`)."""
+        ctl = self.controller
+        if not self._notes and not ctl._notes:  # asked after every byte: usually nothing
+            return []
         notes, self._notes = self._notes, []
-        return notes + self.controller.take_notes()
+        return notes + ctl.take_notes()
 
     def next_deadline(self) -> int | None:
-        ctl = self.controller  # asked at every serial wake-up: one call, not two
-        with ctl._lock:
-            return ctl._deadline()
+        return self.controller._deadline_ns  # asked at every serial wake-up: an attribute, no call
 
     def note_line_error(self, t_ns: int, kind: str) -> None:
         """For the line model: a framing or overrun error on the Tic's receiver."""
