@@ -346,7 +346,9 @@ class UartReceiver:
 
     def pending(self) -> bool:
         """Whether characters may still come out of what was fed (line not idle-high)."""
-        return bool(self._ready) or self.next_decision_ns() is not None
+        if self._ready:
+            return True
+        return not self._idle() and self.next_decision_ns() is not None
 
     def decode(self, horizon_ns: int) -> list[RxItem]:
         self._horizon = max(self._horizon, horizon_ns)

@@ -354,6 +354,8 @@ class SRF02Serial:
             )
 
     def next_deadline(self) -> int | None:
+        if not self._out and not self._queued:  # asked at every serial wake-up: usually nothing due
+            return None
         times = [t for t, _, _ in self._out]
         if self._queued:
             times.append(self.core.busy_until_ns)
