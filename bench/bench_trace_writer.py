@@ -9,6 +9,12 @@ then emitted in their order, per (port, kind), into a trace file with ``keep=Fal
 The cost of the call itself (the keyword fields' dict, a no-op ``emit``) is measured too and
 taken off for the writer's own ratio.
 
+The ``spi`` events are also written the way `VirtualSpiDev` writes them now, through
+`Trace.shape` (op, tx, rx varying; the port configuration's fields fixed, one shape per
+configuration made before the clock starts, as the port's plan makes it once), into the same
+kind of file; those bytes must be the same too. ``shaped`` is that writer per event, with its
+call.
+
     .venv/bin/python bench/bench_trace_writer.py [--stops 24] [--repeat 5]
 """
 
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -85,6 +92,27 @@ def best(cls: type[Trace], emits: list[Emit], path: Path, repeat: int) -> float:
     return min(time_writer(cls, emits, path) for _ in range(repeat))
 
 
+VARYING = ("op", "tx", "rx")  # what changes between a port's spi frames (emulators/ports/spidev.py)
+
+
+def time_shaped(emits: list[Emit], path: Path) -> float:
+    """CPU seconds to write ``spi`` events through one `Trace.shape` per port configuration."""
+    trace = Trace(path, keep=False)
+    shapes: dict[tuple[Any, ...], Any] = {}
+    calls = []
+    for t_ns, port, kind, fields in emits:
+        fixed = {k: v for k, v in fields.items() if k not in VARYING}
+        key = (port, kind, *fixed.items())
+        if key not in shapes:
+            shapes[key] = trace.shape(port, kind, *VARYING, **fixed)
+        calls.append((shapes[key], t_ns, *(fields[k] for k in VARYING)))
+    t0 = time.process_time()
+    for write, t_ns, op, tx, rx in calls:
+        write(t_ns, op, tx, rx)
+    trace.close()
+    return time.process_time() - t0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stops", type=int, default=24, help="stops of the run whose events are replayed (default 24)")
@@ -115,7 +143,21 @@ def main() -> int:
             )
             if not same:
                 return 1
-    return 0
+        same = shaped_row([e for e in emits if e[2] == "spi" and all(k in e[3] for k in VARYING)], tmp, args.repeat)
+        print(f"  load average {os.getloadavg()[0]:.1f} (other jobs running move these numbers)")
+    return 0 if same else 1
+
+
+def shaped_row(spi: list[Emit], tmp: Path, repeat: int) -> bool:
+    """Print the spi events' cost through `emit` and through `Trace.shape`; the same bytes?"""
+    shaped = min(time_shaped(spi, tmp / "shaped.jsonl") for _ in range(repeat))
+    kept = best(Trace, spi, tmp / "kept.jsonl", repeat)
+    same = (tmp / "kept.jsonl").read_bytes() == (tmp / "shaped.jsonl").read_bytes()
+    us = 1e6 / len(spi)
+    verdict = "yes" if same else "NO"
+    print(f"  spi through Trace.shape {len(spi):,} events: emit (kept bodies) {kept * us:5.2f} us, shaped")
+    print(f"    {shaped * us:5.2f} us per event, the call included (x{kept / shaped:.2f}); same bytes: {verdict}")
+    return same
 
 
 if __name__ == "__main__":

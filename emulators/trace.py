@@ -9,6 +9,12 @@ costs one dict look-up and one integer formatting instead of a dict build and a 
 type and equality are kept (int, str, bytes, bool, None: not floats, where 0.0 == -0.0, nor
 containers); the rest goes through the JSON encoder each time.
 
+An event a port writes with the same fields but a few at every call (an ``spi`` frame: only
+``op``, ``tx`` and ``rx`` change within a port configuration; 71 k of those 86 k lines) can skip
+even the look-up: `Trace.shape` prepares the text of the line's fixed part once and returns a
+writer that encodes only the varying values (bytes as hex, as `emit`; tests/test_speed_trace.py
+checks the lines against `emit`'s).
+
 Lines are written to a buffered file that is flushed at most `FLUSH_INTERVAL_S` after an
 event (a daemon timer), at `flush`/`close`, at interpreter exit (atexit, also after an uncaught
 KeyboardInterrupt: SIGINT) and on SIGTERM (a handler installed while a trace file is open and
@@ -39,7 +45,7 @@ _OPEN: weakref.WeakSet[Trace] = weakref.WeakSet()  # traces with a file, for ate
 _SIGTERM_INSTALLED = False
 
 
-def _kept_encoder() -> Callable[[dict[str, Any]], str]:
+def _kept_encoder() -> Callable[[Any], str]:
     """`protocol.trace.dumps` as one C encoder made once: ``json.dumps`` (and
     `JSONEncoder.encode`) build a new one per call, which was half the cost of a line. The same
     settings, so the same text; without the circular-reference check (events are flat kwargs:
@@ -51,13 +57,14 @@ def _kept_encoder() -> Callable[[dict[str, Any]], str]:
         return settings.encode
     chunks = make(None, settings.default, json.encoder.encode_basestring_ascii, None, ":", ",", False, False, True)
 
-    def encode(obj: dict[str, Any]) -> str:
+    def encode(obj: Any) -> str:
         return "".join(chunks(obj, 0))
 
     return encode
 
 
 _ENCODE = _kept_encoder()
+_ENCODE_STR = json.encoder.encode_basestring_ascii  # a str's JSON text (ensure_ascii), as _ENCODE writes it
 # value types whose JSON text is a function of the value alone among equal values of the type
 _KEPT_TYPES = frozenset((int, str, bytes, bool, type(None)))
 BODIES_KEPT = 4096  # distinct bodies remembered per shape (cleared when full: a fuzz run's random bytes)
@@ -98,6 +105,37 @@ def _keep(shape: tuple[str, ...], fields: dict[str, Any], body: str) -> None:
         if len(bodies) >= BODIES_KEPT:
             bodies.clear()
         bodies[(*values, *map(type, values))] = body
+
+
+def _value_text(value: Any) -> str:
+    """One field value's JSON text as `emit` writes it inside its line: bytes as hex, the
+    common exact types directly, anything else through the encoder (after `event`'s hex)."""
+    kind = type(value)
+    if kind is bytes or kind is bytearray:
+        return f'"{value.hex()}"'
+    if kind is str:
+        return _ENCODE_STR(value)
+    if kind is int:  # not bool (true/false) nor an int subclass: those go through the encoder
+        return str(value)
+    return _ENCODE(value.hex() if isinstance(value, (bytes, bytearray)) else value)
+
+
+def _varying_text(keys: tuple[str, ...]) -> Callable[..., str]:
+    """The text of a shape's varying fields (``keys``: each one's ``,"name":``) from their
+    values. Up to three values are unpacked into one f-string: Python calling `_value_text`
+    is inlined, a ``map`` or a join over a zip costs more than the encoding (about twice the
+    varying part's time for an ``spi`` frame's three: op, tx, rx)."""
+    text = _value_text
+    if len(keys) == 3:
+        k0, k1, k2 = keys
+        return lambda v0, v1, v2: f"{k0}{text(v0)}{k1}{text(v1)}{k2}{text(v2)}"
+    if len(keys) == 2:
+        k0, k1 = keys
+        return lambda v0, v1: f"{k0}{text(v0)}{k1}{text(v1)}"
+    if len(keys) == 1:
+        (k0,) = keys
+        return lambda v0: f"{k0}{text(v0)}"
+    return lambda *values: "".join([key + text(value) for key, value in zip(keys, values)])
 
 
 def line_of(t_ns: int, port: str, kind: str, fields: dict[str, Any]) -> str:
@@ -207,6 +245,40 @@ class Trace:
                 self._file.write(text)
                 self._dirty = True
         return ev
+
+    def shape(self, port: str, kind: str, /, *varying: str, **fixed: Any) -> Callable[..., dict[str, Any] | None]:
+        """A writer of ``kind`` events on ``port`` whose fields are the ``varying`` names (in
+        that order) then the ``fixed`` ones: ``write(t_ns, *values)`` records what
+        ``emit(t_ns, port, kind, **dict(zip(varying, values)), **fixed)`` records, and returns
+        what it returns. The fixed part's text is made here, once (so ``fixed`` values are taken
+        as they are now, and one `emit` could not write raises here); a call encodes only
+        its values and ``t_ns``. A trace that keeps its events goes through `emit`."""
+        names = (*varying, *fixed)
+        clash = sorted({"t_ns", "port", "kind"}.intersection(names))
+        if clash or len(set(names)) != len(names):
+            raise ValueError(f"event shape {kind!r}: field names must be distinct and not t_ns/port/kind: {names}")
+        count = len(varying)
+        head = _ENCODE({"port": port, "kind": kind})[1:-1]
+        whole = _ENCODE(event(0, port, kind, fixed))  # `emit`'s text for the fixed fields, in their order
+        tail = whole[len(f'{{"t_ns":0,{head}') : -1] + "}\n"
+        head = "," + head
+        middle = _varying_text(tuple(f",{_ENCODE_STR(name)}:" for name in varying))
+
+        def write(t_ns: int, *values: Any) -> dict[str, Any] | None:
+            if len(values) != count:
+                raise TypeError(f"event shape {kind!r} takes {count} values ({', '.join(varying)}), got {len(values)}")
+            if self.events is not None:
+                return self.emit(t_ns, port, kind, **dict(zip(varying, values)), **fixed)
+            if self._file is None:
+                return None
+            text = f'{{"t_ns":{int(t_ns)}{head}{middle(*values)}{tail}'
+            with self._lock:
+                if self._file is not None:
+                    self._file.write(text)
+                    self._dirty = True
+            return None
+
+        return write
 
     def flush(self) -> None:
         """Write out what is buffered (the timer does this within `FLUSH_INTERVAL_S`)."""

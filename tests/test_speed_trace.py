@@ -19,6 +19,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from emulators import trace as T
+from emulators.clock import VirtualClock
+from emulators.ports.spidev import VirtualSpiDev
 from protocol.trace import dumps, event, read_trace
 from tests.examples_budget import examples
 
@@ -189,3 +191,127 @@ def test_a_torn_tail_is_reported_not_read(tmp_path):
     trace = read_trace(path)
     assert trace.torn_tail and len(trace.events) == 1
     assert os.path.getsize(path) > 0
+
+
+# -- Trace.shape: a fixed part written once, the varying values per line ------------------------
+
+RESERVED = {"t_ns", "port", "kind"}
+field_names = st.text(max_size=5).filter(lambda name: name not in RESERVED) | st.sampled_from(["op", "tx", "é", 'q"'])
+fixed_values = st.one_of(
+    st.integers(-(1 << 70), 1 << 70),
+    st.text(max_size=6),
+    st.booleans(),
+    st.none(),
+    st.floats(),  # NaN, the infinities
+    st.sampled_from([0.0, -0.0, math.nan, 1.0, Level.HIGH, Tag("x")]),  # equal to others, written otherwise
+    st.binary(max_size=4),
+)
+varying_values = st.one_of(
+    st.binary(max_size=8),
+    st.binary(max_size=8).map(bytearray),
+    st.integers(-(1 << 70), 1 << 70),
+    st.text(max_size=6),
+    st.sampled_from([True, False, None, 0, 1, -0.0, math.nan, 1.5, Level.LOW, Tag("y"), [1, "a"]]),
+)
+
+
+@st.composite
+def shapes(draw):
+    """A port, a kind, varying names with a few rows of their values, and fixed fields."""
+    names = draw(st.lists(field_names, unique=True, max_size=7))
+    split = draw(st.integers(0, len(names)))
+    varying, fixed_names = names[:split], names[split:]
+    fixed = {name: draw(fixed_values) for name in fixed_names}
+    rows = draw(st.lists(st.tuples(st.integers(0, 1 << 63), st.tuples(*[varying_values] * len(varying))), max_size=4))
+    return draw(st.text(max_size=6)), draw(st.text(max_size=6)), varying, fixed, rows
+
+
+@settings(max_examples=examples(300))
+@given(shapes(), st.booleans())
+def test_a_shaped_line_is_emits_line(shape, keep):
+    """`Trace.shape`'s writer writes (and keeps) what `emit` with the same fields, the varying
+    ones first, writes: the fixed part's field order and texts, bytes as hex."""
+    port, kind, varying, fixed, rows = shape
+    shaped, emitted = io.StringIO(), io.StringIO()
+    a, b = T.Trace(shaped, keep=keep), T.Trace(emitted, keep=keep)
+    write = a.shape(port, kind, *varying, **fixed)
+    for t_ns, values in rows * 2:  # the second pass meets emit's kept bodies
+        got = write(t_ns, *values)
+        want = b.emit(t_ns, port, kind, **dict(zip(varying, values)), **fixed)
+        assert got == want
+    assert shaped.getvalue() == emitted.getvalue()
+    assert a.events == b.events
+
+
+def test_a_shape_refuses_what_emit_cannot_take():
+    tr = T.Trace(io.StringIO(), keep=False)
+    for varying, fixed in [(("tx", "tx"), {}), (("tx",), {"tx": 1}), (("t_ns",), {}), ((), {"port": "p"})]:
+        with pytest.raises(ValueError, match="distinct"):
+            tr.shape("spi0.0", "spi", *varying, **fixed)
+    with pytest.raises(TypeError, match="takes 2 values"):
+        tr.shape("spi0.0", "spi", "tx", "rx", mode=0)(1, b"\x00")
+
+
+def test_a_shape_writes_nothing_after_close_and_without_a_file(tmp_path):
+    path = tmp_path / "t.jsonl"
+    tr = T.Trace(path, keep=False)
+    write = tr.shape("spi0.0", "spi", "tx", mode=3)
+    write(1, b"\x50")
+    tr.close()
+    assert write(2, b"\x50") is None
+    assert path.read_text().splitlines()[1:] == ['{"t_ns":1,"port":"spi0.0","kind":"spi","tx":"50","mode":3}']
+    assert T.Trace(None, keep=False).shape("p", "k", "v")(1, 2) is None
+
+
+class _Complement:
+    """A mode-0 SPI device of at most 2 MHz that answers each byte with its complement."""
+
+    spi_mode, spi_lsb_first, spi_max_hz = 0, False, 2_000_000
+
+    def select(self, t_ns: int) -> None: ...
+
+    def deselect(self, t_ns: int) -> None: ...
+
+    def transfer(self, t_ns: int, tx: bytes, byte_ns: int) -> bytes:
+        return bytes(b ^ 0xFF for b in tx)
+
+    def take_notes(self) -> list:
+        return []
+
+
+@settings(max_examples=examples(40), deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(["mode", "cshigh", "no_cs", "lsbfirst", "max_speed_hz"]),
+            st.integers(0, 3),
+            st.sampled_from(["xfer", "xfer2", "xfer3", "readbytes", "writebytes"]),
+            st.lists(st.integers(0, 255), min_size=1, max_size=5),
+            st.sampled_from([0, 500_000]),
+            st.sampled_from([0, 3]),
+        ),
+        max_size=12,
+    )
+)
+def test_the_spi_port_writes_what_emit_writes(steps):
+    """`VirtualSpiDev` through its plan's shape (a trace without kept events) against the
+    same frames through `emit` (a trace that keeps its events takes that path)."""
+
+    def record(keep: bool) -> str:
+        buf = io.StringIO()
+        spi = VirtualSpiDev(_Complement(), VirtualClock(), T.Trace(buf, keep=keep), seed=1)
+        spi.open(0, 0)
+        for setting, level, op, values, speed, delay in steps:
+            if setting == "mode":
+                spi.mode = level
+            elif setting == "max_speed_hz":
+                spi.max_speed_hz = 1_000_000 * (level + 1)  # up to 4 MHz: over the device's 2 MHz too
+            else:
+                setattr(spi, setting, level % 2 == 1)
+            if op in ("readbytes", "writebytes"):
+                spi.readbytes(len(values)) if op == "readbytes" else spi.writebytes(values)
+            else:
+                getattr(spi, op)(list(values), speed, delay)  # xfer writes the reply into its list
+        return buf.getvalue()
+
+    assert record(False) == record(True)

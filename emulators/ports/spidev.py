@@ -228,11 +228,12 @@ class VirtualSpiDev:
             getattr(dev, "spi_max_hz", None),
             self._no_cs,
             delay_usecs,
+            self.port,
         )
         plan = self._plan
         if key != plan[0]:  # the same settings as the last frame: the same findings and fields
             plan = self._plan = self._make_plan(key, speed, bits, delay_usecs)
-        _, why, garbage, flip, late, byte_ns, fields = plan
+        _, why, garbage, flip, late, byte_ns, spi_event = plan
         t0 = self._clock.now_ns()
         t_release = t0 + len(tx) * byte_ns + delay_usecs * 1000
         if garbage:
@@ -250,7 +251,7 @@ class VirtualSpiDev:
         notes = dev.take_notes()
         trace = self._trace
         if trace is not None:
-            trace.emit(t0, self.port, "spi", op=op, tx=tx, rx=rx, **fields)
+            spi_event(t0, op, tx, rx)
             for w in why:
                 trace.emit(t0, self.port, "violation", why=f"spi: {w}")
             for note in notes:
@@ -260,8 +261,9 @@ class VirtualSpiDev:
 
     def _make_plan(self, key: tuple[Any, ...], speed: int, bits: int, delay_usecs: int) -> tuple[Any, ...]:
         """What every frame with these settings shares: (key, the mismatch findings, fatal,
-        bit order flipped, MISO half a cycle late, the byte time, the ``spi`` event's fields
-        after op/tx/rx, in their order)."""
+        bit order flipped, MISO half a cycle late, the byte time, the ``spi`` event's writer:
+        `Trace.shape` with the fields after op/tx/rx, in their order, written once; None
+        without a trace)."""
         why = self._mismatch(speed, bits)
         # cs: the controller's chip-select line level during the transfer (0 = low, what
         # an active-low NCS needs; 1 with cshigh; None with no_cs: a GPIO frames it)
@@ -280,7 +282,7 @@ class VirtualSpiDev:
             self._lsbfirst != self._dev_lsb(),
             (self._mode ^ self._dev_mode()) == 3,
             fields["byte_ns"],
-            fields,
+            None if self._trace is None else self._trace.shape(self.port, "spi", "op", "tx", "rx", **fields),
         )
 
     def _dev_mode(self) -> int:
