@@ -251,7 +251,7 @@ class Trace:
         that order) then the ``fixed`` ones: ``write(t_ns, *values)`` records what
         ``emit(t_ns, port, kind, **dict(zip(varying, values)), **fixed)`` records, and returns
         what it returns. The fixed part's text is made here, once (so ``fixed`` values are taken
-        as they are now, and one `emit` could not write raises here); a call encodes only
+        as they are now, and a value `emit` could not write raises here); a call encodes only
         its values and ``t_ns``. A trace that keeps its events goes through `emit`."""
         names = (*varying, *fixed)
         clash = sorted({"t_ns", "port", "kind"}.intersection(names))
