@@ -14,8 +14,10 @@ tests/test_mapper_grid_cones.py checks equal bits against the numpy path and the
 
 The library is compiled from ``SOURCE`` with the host's C compiler on first use and kept in
 ``$XDG_CACHE_HOME/sonarhil`` (``~/.cache/sonarhil``) under the hash of the source and flags,
-so a process normally only loads it; without a compiler, or with ``SONARHIL_MAP_NATIVE=0``,
-the grid uses the numpy path (the same log-odds, slower). Like emulators/cosim/wake.py.
+with the digest of its bytes beside it (a damaged file is rebuilt, not loaded), so a process
+normally only loads it; with no writable cache it is built into the process's own directory;
+without a compiler, or with ``SONARHIL_MAP_NATIVE=0``, the grid uses the numpy path (the same
+log-odds, slower). Like emulators/cosim/wake.py.
 """
 
 from __future__ import annotations
@@ -110,30 +112,74 @@ _tried = False
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    """``$XDG_CACHE_HOME/sonarhil`` or ``~/.cache/sonarhil`` (OSError: no home to put it in)."""
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache")
+        except RuntimeError as exc:  # neither HOME nor the password file names one
+            raise OSError(str(exc)) from None
     return Path(base) / "sonarhil"
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _intact(lib: Path) -> bool:
+    """Whether ``lib`` is the library its build wrote: its bytes against the digest written
+    beside it. A truncated file is not refused by the loader (it maps it and the process dies
+    of SIGBUS), a foreign one lacks the symbol: neither is loaded, the kernel is built again."""
+    try:
+        return _digest(lib.read_bytes()) == Path(f"{lib}.sha256").read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _compile(cc: str) -> bytes | None:
+    """The library's bytes, or None when the compiler refuses. Built under fixed relative names
+    so that two processes building at once write the same bytes."""
+    with tempfile.TemporaryDirectory(prefix="sonarhil-cones-") as tmp:
+        (Path(tmp) / "cones.c").write_text(SOURCE)
+        done = subprocess.run(
+            [cc, *FLAGS, "-o", "cones.so", "cones.c", "-lm"], cwd=tmp, capture_output=True, check=False
+        )
+        part = Path(tmp) / "cones.so"
+        return part.read_bytes() if done.returncode == 0 and part.is_file() else None
+
+
+def _publish(out_dir: Path, lib: Path, data: bytes) -> None:
+    """Write ``data`` as ``lib`` and its digest beside it, each whole or absent (a parallel
+    process reads one or the other, never a part)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for path, content in ((Path(f"{lib}.sha256"), _digest(data).encode()), (lib, data)):
+        part = out_dir / f".{path.name}.{os.getpid()}.part"
+        part.write_bytes(content)
+        os.replace(part, path)
 
 
 def _build(cc: str) -> Path | None:
     tag = hashlib.sha256((SOURCE + " ".join(FLAGS) + cc).encode()).hexdigest()[:16]
+    name = f"cones-{tag}.so"
     try:
-        out_dir = _cache_dir()
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError:  # no writable cache: this process's own directory, removed at exit
-        out_dir = Path(tempfile.mkdtemp(prefix="sonarhil-cones-"))
-        atexit.register(shutil.rmtree, out_dir, True)
-    lib = out_dir / f"cones-{tag}.so"
-    if lib.is_file():
-        return lib
-    with tempfile.TemporaryDirectory(prefix="sonarhil-cones-") as tmp:
-        src, part = Path(tmp) / "cones.c", Path(tmp) / "cones.so"
-        src.write_text(SOURCE)
-        done = subprocess.run([cc, *FLAGS, "-o", str(part), str(src), "-lm"], capture_output=True, check=False)
-        if done.returncode != 0 or not part.is_file():
-            return None
-        shutil.copyfile(part, out_dir / f".{lib.name}.{os.getpid()}.part")
-        os.replace(out_dir / f".{lib.name}.{os.getpid()}.part", lib)  # whole or absent, for a parallel process
-    return lib
+        cache: Path | None = _cache_dir()
+    except OSError:
+        cache = None
+    if cache is not None and _intact(cache / name):
+        return cache / name
+    data = _compile(cc)
+    if data is None:
+        return None
+    if cache is not None:
+        try:
+            _publish(cache, cache / name, data)
+            return cache / name
+        except OSError:
+            pass
+    own = Path(tempfile.mkdtemp(prefix="sonarhil-cones-"))  # no writable cache: this process's own
+    atexit.register(shutil.rmtree, own, True)  # directory, removed at exit
+    _publish(own, own / name, data)
+    return own / name
 
 
 def library() -> ctypes.CDLL | None:
