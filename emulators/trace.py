@@ -92,7 +92,9 @@ def _keep(shape: tuple[str, ...], fields: dict[str, Any], body: str) -> None:
             return
         bodies = _BODIES[shape] = {}
     values = fields.values()
-    if "t_ns" in fields or not _KEPT_TYPES.issuperset(map(type, values)):
+    # port and kind are in the shape by value only: kept for a str alone (1 == True == 1.0)
+    named = type(shape[0]) is str and type(shape[1]) is str
+    if "t_ns" in fields or not named or not _KEPT_TYPES.issuperset(map(type, values)):
         _BODIES[shape] = None
     else:
         if len(bodies) >= BODIES_KEPT:

@@ -189,3 +189,16 @@ def test_a_torn_tail_is_reported_not_read(tmp_path):
     trace = read_trace(path)
     assert trace.torn_tail and len(trace.events) == 1
     assert os.path.getsize(path) > 0
+
+
+@pytest.mark.parametrize("first", [1, True, 1.0, Tag("p"), "p"], ids=repr)
+def test_a_port_or_kind_that_is_not_a_str_is_written_as_it_is(first):
+    """`emit`'s port and kind are part of a kept body's key: ports 1, True and 1.0 are equal
+    but written 1, true and 1.0 (a body kept for one was served for the others)."""
+    T._BODIES.clear()
+    try:
+        for port in [first, 1, True, 1.0, Tag("p"), "p"]:
+            for kind in [port, "k"]:
+                assert T.line_of(5, port, kind, {"a": 1}) == dumps_line(5, port, kind, {"a": 1})
+    finally:
+        T._BODIES.clear()
