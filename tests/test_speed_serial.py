@@ -170,8 +170,8 @@ def _session(fast: bool, ops: list, delay_ns: int) -> tuple[list, list]:
         seen.append((o[0], out, clock.now_ns()))
     port.timeout = 0.2  # (a settings change, too)
     seen.append(("last", port.read(64), clock.now_ns()))
-    port.timeout = None  # until nothing is scheduled: when that is depends on the wake-ups, not the bytes
-    seen.append(("rest", port.read(64), None))
+    port.timeout = None  # until nothing is scheduled: the last frame's end, as the bit-level line wakes there
+    seen.append(("rest", port.read(64), clock.now_ns()))
     protocol_sonarhil.unregister_endpoint(name)
     return seen, trace.events
 

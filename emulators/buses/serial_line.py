@@ -345,6 +345,11 @@ class SerialLine:
         self._host_free = start + round(len(data) * self.host.frame_bits * self.host.bit_ns)
         return self._host_free
 
+    def wire_end_ns(self) -> int | None:
+        """When the last frame now on the device-to-host wire ends (None: the wire is idle):
+        the bit-level line's last wake-up for it, which the fast path does not schedule."""
+        return max((f.end for f in self.tx.frames), default=None)
+
     def host_busy_until(self) -> int:
         """When the host's UART has sent everything written so far."""
         return self._host_free

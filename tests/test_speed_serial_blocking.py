@@ -1,0 +1,73 @@
+"""A pyserial read with ``timeout=None`` that can never be satisfied, fast against exact
+(``SONARHIL_EXACT=1``): it reads "until nothing more is scheduled" (protocol_sonarhil), a
+``violation``, and the program goes on from that instant, so the instant is in every later
+trace line. The bit-level line's last wake-up for a reply is its last frame's end; the fast
+line skips frame ends (they decide nothing) and the lazy arrivals skip the arrivals, of
+this port and of any other port on the clock. The give-up instant must still be the exact
+path's: found with sonarhil_rig-style clients (SRF02 9600 8N2, Tic 9600 8N1), the fast trace
+stood 1.5 bit times (156 us) early on its own reply and a whole reply early on the other
+port's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from sonarhil.testing import VirtualRig
+
+
+def _run(monkeypatch: pytest.MonkeyPatch, exact: bool, program: Callable[[VirtualRig], Any]) -> tuple[Any, list]:
+    if exact:
+        monkeypatch.setenv("SONARHIL_EXACT", "1")
+    else:
+        monkeypatch.delenv("SONARHIL_EXACT", raising=False)
+    with VirtualRig() as rig:
+        seen = program(rig)
+        return seen, rig.events
+
+
+def _own_reply(rig: VirtualRig) -> list:
+    """read(5) of a 1-byte reply (software version, SRF02-CMD-5), then the program goes on."""
+    port = rig.serial("srf02", timeout=None)
+    port.write(bytes([0x00, 0x5D]))
+    seen = [port.read(5), rig.clock.now_ns()]
+    port.write(bytes([0x00, 0x5D]))
+    port.timeout = 0.01
+    return [*seen, port.read(5), rig.clock.now_ns()]
+
+
+def _other_ports_reply(rig: VirtualRig, **tic_settings: Any) -> list:
+    """A read on the Tic that nothing answers while the SRF02's reply is on its way (after
+    the Tic's command timeout, TIC-SET-2, which is scheduled until it has fired)."""
+    srf02, tic = rig.serial("srf02"), rig.serial("tic", timeout=None, **tic_settings)
+    seen = [tic.read(1), rig.clock.now_ns()]  # until the Tic's command timeout, 1 s
+    srf02.write(bytes([0x00, 0x5E]))  # get range: 2 bytes back
+    srf02.flush()
+    seen += [tic.read(1), rig.clock.now_ns()]
+    return [*seen, srf02.read(2), rig.clock.now_ns()]
+
+
+def _other_port_mismatched(rig: VirtualRig) -> list:
+    """The same with the reading port's settings off the device's (its line is bit-level)."""
+    return _other_ports_reply(rig, baudrate=19200)
+
+
+def _partial_reply(rig: VirtualRig) -> list:
+    """A 15-byte Tic reply read 1 byte short of twice, with timeout=None."""
+    tic = rig.serial("tic", timeout=None)
+    tic.write(bytes([0xA1, 0x00, 0x0F]))  # get variables: 15 bytes (TIC-CMD-1)
+    seen = [tic.read(16), rig.clock.now_ns()]
+    tic.write(bytes([0xA1, 0x00, 0x02]))
+    return [*seen, tic.read(3), rig.clock.now_ns()]
+
+
+@pytest.mark.parametrize("program", [_own_reply, _other_ports_reply, _other_port_mismatched, _partial_reply])
+def test_a_read_that_would_block_forever_gives_up_where_the_exact_path_does(monkeypatch, program):
+    exact_seen, exact_events = _run(monkeypatch, True, program)
+    fast_seen, fast_events = _run(monkeypatch, False, program)
+    assert any(e["kind"] == "violation" and "timeout=None" in e["why"] for e in exact_events)
+    assert fast_seen == exact_seen
+    assert fast_events == exact_events
