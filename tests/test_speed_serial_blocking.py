@@ -71,3 +71,26 @@ def test_a_read_that_would_block_forever_gives_up_where_the_exact_path_does(monk
     assert any(e["kind"] == "violation" and "timeout=None" in e["why"] for e in exact_events)
     assert fast_seen == exact_seen
     assert fast_events == exact_events
+
+
+def _read_until(rig: VirtualRig) -> list:
+    """read_until over a 15-byte Tic reply with a 6 ms timeout (the command itself takes
+    3.1 ms on the wire): pyserial stops once the timeout is spent, which here is virtual time
+    (a byte takes 1.04 ms at 9600 8N1)."""
+    tic = rig.serial("tic", timeout=0.006)
+    tic.write(bytes([0xA1, 0x00, 0x0F]))
+    t0 = rig.clock.now_ns()
+    seen = [tic.read_until(b"\xff"), rig.clock.now_ns() - t0]
+    tic.write(bytes([0xA1, 0x00, 0x0F]))
+    return [*seen, tic.read_until(b"\xff", size=4), tic.read_until(b"\x80")]
+
+
+def test_read_until_spends_its_timeout_in_virtual_time(monkeypatch):
+    """Not the wall's: the same bytes however fast the process runs, fast path or exact."""
+    exact_seen, exact_events = _run(monkeypatch, True, _read_until)
+    fast_seen, fast_events = _run(monkeypatch, False, _read_until)
+    assert fast_seen == exact_seen and fast_events == exact_events
+    line, spent = exact_seen[0], exact_seen[1]
+    assert 0 < len(line) < 15  # the reply takes 15.6 ms: the 6 ms ran out first
+    assert 6_000_000 <= spent < 6_000_000 + 1_041_667  # stopped at the first byte after the timeout
+    assert exact_seen[2:] == [exact_seen[2][:4], exact_seen[3]] and len(exact_seen[2]) == 4

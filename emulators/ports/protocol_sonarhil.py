@@ -208,6 +208,28 @@ class Serial(SerialBase):
         ep.service()  # the wake-up at the arrival: hands it over and decides what is due with it
         return ep.take_host_rx(size)
 
+    def read_until(self, expected: bytes = serial.LF, size: int | None = None) -> bytes:
+        """pyserial's loop (a byte at a time until ``expected``, ``size`` bytes, a read that
+        times out, or ``timeout`` spent), the time spent counted on the port's clock: pyserial
+        counts it on the wall (`serial.serialutil.Timeout`), which in virtual time let a
+        reply's bytes in for as long as the process was fast enough: not deterministic."""
+        ep = self._endpoint()
+        if not isinstance(ep.clock, VirtualClock):
+            return bytes(super().read_until(expected, size))
+        clock, timeout = ep.clock, self._timeout
+        end = None if timeout is None else clock.now_ns() + round(timeout * NS_PER_S)
+        line = bytearray()
+        while True:
+            c = self.read(1)
+            if not c:
+                break
+            line += c
+            if line[-len(expected) :] == expected or (size is not None and len(line) >= size):
+                break
+            if end is not None and clock.now_ns() >= end:
+                break
+        return bytes(line)
+
     def write(self, data: Any) -> int:
         ep = self._endpoint()
         data = to_bytes(data)
