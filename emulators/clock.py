@@ -61,27 +61,32 @@ class VirtualClock(Clock):
 
     def __init__(self, start_ns: int = 0) -> None:
         self._now = start_ns
-        # (t_ns, seq, handle): tuples order in C, a dataclass's generated __lt__ in Python
-        self._queue: list[tuple[int, int, Handle]] = []
+        # (t_ns, as of, seq, handle): tuples order in C, a dataclass's generated __lt__ in Python
+        self._queue: list[tuple[int, int, int, Handle]] = []
         self._seq = itertools.count()
 
     def now_ns(self) -> int:
         return self._now
 
-    def call_at(self, t_ns: int, fn: Callable[[], None]) -> Handle:
+    def call_at(self, t_ns: int, fn: Callable[[], None], as_of_ns: int | None = None) -> Handle:
+        """Schedule ``fn`` at ``t_ns``. Callbacks due at one instant run in the order they were
+        scheduled; ``as_of_ns`` (a later instant, before ``t_ns``) makes this one count as
+        scheduled then: a fast path that skips a model's wake-ups arms the next as the last
+        skipped one would have, so ties with other ports' callbacks break as on the exact path."""
         handle = Handle(max(int(t_ns), self._now), next(self._seq), fn)
-        heapq.heappush(self._queue, (handle.t_ns, handle.seq, handle))
+        as_of = self._now if as_of_ns is None else max(self._now, min(int(as_of_ns), handle.t_ns))
+        heapq.heappush(self._queue, (handle.t_ns, as_of, handle.seq, handle))
         return handle
 
     def next_event_ns(self) -> int | None:
         queue = self._queue
-        while queue and queue[0][2].cancelled:
+        while queue and queue[0][3].cancelled:
             heapq.heappop(queue)
         return queue[0][0] if queue else None
 
     def _run_next(self) -> None:
         """Pop the next event (`next_event_ns` has dropped cancelled ones), stand at it, run it."""
-        t, _, handle = heapq.heappop(self._queue)
+        t, _, _, handle = heapq.heappop(self._queue)
         self._now = t
         handle.fn()
 

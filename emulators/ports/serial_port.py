@@ -57,6 +57,7 @@ class SerialEndpoint:
         self.data_ready = threading.Condition(self.lock)
         self._handle: Handle | None = None
         self._armed_at: int | None = None
+        self._as_of: int | None = None  # the instant the armed callback counts as scheduled at (`_arm`)
         self._model_t_ns = -(1 << 62)  # the latest time given to the model (receive, poll)
         self.late_stamps = 0
         self.closed = False
@@ -235,12 +236,18 @@ class SerialEndpoint:
             at = line_at if model_at is None or line_at <= model_at else model_at
             if lazy and at == line_at and self.line.arrival_at(at - 2):
                 at -= 1  # the wake-up at that arrival (stop + 1) polls to stop + 2: it decides this
+        as_of = self.line.skipped_before_ns(at) if self._virtual and self.line.fast else None
         if self._armed_at is not None and self._armed_at <= at:
-            return
+            later = self._armed_at == at and as_of is not None and (self._as_of is None or as_of > self._as_of)
+            if not later:  # else the exact path would have armed it again at a wake-up skipped here
+                return
         if self._handle is not None:
             self.clock.cancel(self._handle)
-        self._armed_at = at
-        self._handle = self.clock.call_at(at, self._tick)
+        self._armed_at, self._as_of = at, as_of
+        if as_of is None:
+            self._handle = self.clock.call_at(at, self._tick)
+        else:  # armed as the skipped wake-up before it would have (ties with other ports' callbacks)
+            self._handle = self.clock.call_at(at, self._tick, as_of)  # type: ignore[call-arg]
 
     def service(self) -> None:
         """Bring everything up to the clock's present (transports call this before reading)."""
