@@ -186,6 +186,10 @@ def _session(fast: bool, ops: list, delay_ns: int) -> tuple[list, list]:
 @example([("dev2", b"\x01"), ("sleep", 989_584), ("reset",), ("read", 1, 0.002)], 0)
 # a settings change while a byte is on its way: the bit model decides it, at its own time
 @example([("dev2", b"\x00"), ("baud", 19200), ("other", 989585)], 0)
+# a settings change while a reply's next byte is about to start: the bit model starts at the
+# end of the byte before (a frame end the fast line skips), then decides at 19200 by itself
+@example([("write", b"\x80"), ("read", 1, 0.002), ("baud", 19200), ("sleep", 651042), ("reset",)], 0)
+@example([("write", b"\x80"), ("read", 1, 0.002), ("baud", 19200), ("sleep", 651042), ("dev2", b"\x00")], 0)
 def test_lazy_arrivals_give_the_host_the_same_bytes_at_the_same_instants(ops, delay_ns):
     """A host's writes, reads with timeouts, in_waiting, sleeps, input flushes, a second
     driver (collisions: the bit model takes over), a baud change and other ports' events:

@@ -345,12 +345,20 @@ class SerialLine:
         self._host_free = start + round(len(data) * self.host.frame_bits * self.host.bit_ns)
         return self._host_free
 
-    def skipped_before_ns(self, t_ns: int) -> int | None:
-        """The bit-level line's last wake-up before ``t_ns`` for the frames now on the wire (a
-        stop sample + 1 or a frame's end, `TxLine.next_commit_ns`), which the fast path may not
-        schedule; None: none."""
-        times = [t for f in self.tx.frames for t in (f.stop_sample + 1, f.end) if t < t_ns]
+    def skipped_between_ns(self, after_ns: int, before_ns: int) -> int | None:
+        """The bit-level line's last wake-up strictly between the two instants for the frames
+        now on the wire (a stop sample + 1 or a frame's end, `TxLine.next_commit_ns`), which the
+        fast path may not schedule; None: none."""
+        frames = self.tx.frames
+        if not frames:
+            return None
+        times = [t for f in frames for t in (f.stop_sample + 1, f.end) if after_ns < t < before_ns]
         return max(times) if times else None
+
+    def next_wire_event_ns(self) -> int | None:
+        """The bit-level line's next wake-up for the frames on the device-to-host wire (a stop
+        sample + 1 or a frame's end; the fast line skips the ends)."""
+        return self.tx.next_commit_ns()
 
     def wire_end_ns(self) -> int | None:
         """When the last frame now on the device-to-host wire ends (None: the wire is idle):

@@ -119,7 +119,8 @@ class SerialEndpoint:
             now = self.clock.now_ns()
             self._service_at(now)
             if self.lazy and self.line.host_arrivals():  # new settings may hand the bytes on the wire
-                self._arm(arrivals=True)  # to the bit model: wake at the next, as a wake-up per byte would have
+                # to the bit model: wake where the bit-level line would next (an arrival or a frame's end)
+                self._arm(arrivals=True, ends=True)
             return self.line.set_host(now, config, host_input, source)
 
     def host_write(self, data: bytes, t_ns: int | None = None) -> int:
@@ -220,13 +221,15 @@ class SerialEndpoint:
             self._service_at(now + 1)
             self._arm()
 
-    def _arm(self, arrivals: bool = False) -> None:
+    def _arm(self, arrivals: bool = False, ends: bool = False) -> None:
         """Keep one callback armed at the earliest deadline (``arrivals``: the host's arrivals
-        count too, even when lazy)."""
+        count too, even when lazy; ``ends``: the frames' ends too, which the fast line skips)."""
         if self.closed:
             return
         lazy = self._virtual and self._host_sink is None and self.line.fast and not arrivals
         line_at = self.line.next_deadline(not lazy)
+        if ends and (end := self.line.next_wire_event_ns()) is not None and (line_at is None or end < line_at):
+            line_at = end
         model_at = self.model.next_deadline()
         if line_at is None:
             if model_at is None:
@@ -236,7 +239,7 @@ class SerialEndpoint:
             at = line_at if model_at is None or line_at <= model_at else model_at
             if lazy and at == line_at and self.line.arrival_at(at - 2):
                 at -= 1  # the wake-up at that arrival (stop + 1) polls to stop + 2: it decides this
-        as_of = self.line.skipped_before_ns(at) if self._virtual and self.line.fast else None
+        as_of = self.line.skipped_between_ns(self.clock.now_ns(), at) if self._virtual and self.line.fast else None
         if self._armed_at is not None and self._armed_at <= at:
             later = self._armed_at == at and as_of is not None and (self._as_of is None or as_of > self._as_of)
             if not later:  # else the exact path would have armed it again at a wake-up skipped here
