@@ -315,3 +315,16 @@ def test_the_spi_port_writes_what_emit_writes(steps):
         return buf.getvalue()
 
     assert record(False) == record(True)
+
+
+@pytest.mark.parametrize("first", [1, True, 1.0, Tag("p"), "p"], ids=repr)
+def test_a_port_or_kind_that_is_not_a_str_is_written_as_it_is(first):
+    """`emit`'s port and kind are part of a kept body's key: ports 1, True and 1.0 are equal
+    but written 1, true and 1.0 (a body kept for one was served for the others)."""
+    T._BODIES.clear()
+    try:
+        for port in [first, 1, True, 1.0, Tag("p"), "p"]:
+            for kind in [port, "k"]:
+                assert T.line_of(5, port, kind, {"a": 1}) == dumps_line(5, port, kind, {"a": 1})
+    finally:
+        T._BODIES.clear()
