@@ -64,9 +64,17 @@ class VirtualClock(Clock):
         # (t_ns, as of, seq, handle): tuples order in C, a dataclass's generated __lt__ in Python
         self._queue: list[tuple[int, int, int, Handle]] = []
         self._seq = itertools.count()
+        self._skipping: list[Callable[[int, int], int | None]] = []
 
     def now_ns(self) -> int:
         return self._now
+
+    def add_skipped_wakeups(self, latest_between: Callable[[int, int], int | None]) -> None:
+        """Register a fast path that leaves out wake-ups the exact path schedules because they
+        decide nothing (a serial reply's arrivals and frame ends, handed over when the host
+        looks). ``latest_between(after_ns, before_ns)`` names the latest such instant strictly
+        between the two (None: none), so `run_until_idle` stands where the exact path stops."""
+        self._skipping.append(latest_between)
 
     def call_at(self, t_ns: int, fn: Callable[[], None], as_of_ns: int | None = None) -> Handle:
         """Schedule ``fn`` at ``t_ns``. Callbacks due at one instant run in the order they were
@@ -147,12 +155,18 @@ class VirtualClock(Clock):
         self.advance_to(t)
 
     def run_until_idle(self, limit_ns: int | None = None) -> None:
-        """Run until nothing is scheduled (or until `limit_ns`, for self-rescheduling models)."""
+        """Run until nothing is scheduled (or until `limit_ns`, for self-rescheduling models),
+        standing at the last event run, or at the last wake-up a fast path skipped
+        (`add_skipped_wakeups`) if that comes later: where the exact models stop."""
         while True:
             nxt = self.next_event_ns()
             if nxt is None or (limit_ns is not None and nxt > limit_ns):
-                return
+                break
             self.advance_to(nxt)
+        before = 1 << 63 if limit_ns is None else limit_ns + 1
+        skipped = [t for latest in self._skipping if (t := latest(self._now, before)) is not None]
+        if skipped:
+            self._now = max(self._now, *skipped)
 
 
 class RealClock(Clock):

@@ -15,7 +15,10 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from examples_budget import examples
 from sonarhil.testing import VirtualRig
 
 
@@ -94,3 +97,40 @@ def test_read_until_spends_its_timeout_in_virtual_time(monkeypatch):
     assert 0 < len(line) < 15  # the reply takes 15.6 ms: the 6 ms ran out first
     assert 6_000_000 <= spent < 6_000_000 + 1_041_667  # stopped at the first byte after the timeout
     assert exact_seen[2:] == [exact_seen[2][:4], exact_seen[3]] and len(exact_seen[2]) == 4
+
+
+def _idle_after(limits_ns: list[int | None]) -> Callable[[VirtualRig], list]:
+    """Commands on both serial ports, each followed by `run_until_idle` (with a limit or not),
+    then what the host has: the instant and the bytes waiting (README: the clock's API)."""
+
+    def program(rig: VirtualRig) -> list:
+        srf02, tic = rig.serial("srf02", timeout=0), rig.serial("tic", timeout=0)
+        seen: list = []
+        commands = [(srf02, bytes([0x00, 0x5D])), (srf02, bytes([0x00, 0x54])), (tic, bytes([0xA1, 0x00, 0x0F]))]
+        for (port, command), limit in zip(commands * len(limits_ns), limits_ns, strict=False):
+            port.write(command)
+            rig.clock.run_until_idle(None if limit is None else rig.clock.now_ns() + limit)
+            seen += [rig.clock.now_ns(), srf02.in_waiting, tic.in_waiting, srf02.read(8), tic.read(20)]
+        return seen
+
+    return program
+
+
+@settings(max_examples=examples(15), deadline=None)
+@given(st.lists(st.none() | st.integers(0, 80_000_000), min_size=1, max_size=4))
+def test_run_until_idle_stands_where_the_exact_path_does(limits_ns):
+    # the fast line skips a reply's arrivals and frame ends; the exact line wakes at each, so
+    # `run_until_idle` stood earlier on the fast path and the host saw fewer bytes
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        exact = _run(monkeypatch, True, _idle_after(limits_ns))
+        fast = _run(monkeypatch, False, _idle_after(limits_ns))
+    assert fast == exact
+
+
+@pytest.mark.parametrize("limit_ns", [None, 69_427_083, 69_427_084, 70_500_000])
+def test_run_until_idle_at_a_ranging_reply(monkeypatch, limit_ns):
+    # 0x54 (range, send back): 65 ms busy, then 2 reply frames; limits at and just after a
+    # reply byte's stop sample, mid-reply and none
+    exact = _run(monkeypatch, True, _idle_after([None, limit_ns]))
+    fast = _run(monkeypatch, False, _idle_after([None, limit_ns]))
+    assert fast == exact

@@ -61,6 +61,8 @@ class SerialEndpoint:
         self._model_t_ns = -(1 << 62)  # the latest time given to the model (receive, poll)
         self.late_stamps = 0
         self.closed = False
+        if isinstance(clock, VirtualClock):
+            clock.add_skipped_wakeups(self._skipped_wakeups)
 
     @property
     def device_line(self) -> LineConfig:
@@ -78,6 +80,13 @@ class SerialEndpoint:
             self._host_sink = sink
             if pending:  # those still on the wire now need their wake-ups (nothing else is armed anew)
                 self._arm(arrivals=True)
+
+    def _skipped_wakeups(self, after_ns: int, before_ns: int) -> int | None:
+        """The bit-level line's latest wake-up strictly between the two instants that the fast
+        line does not schedule (`VirtualClock.add_skipped_wakeups`)."""
+        if self.closed or not self.line.fast:
+            return None
+        return self.line.skipped_between_ns(after_ns, before_ns)
 
     @property
     def lazy(self) -> bool:
