@@ -64,17 +64,21 @@ class VirtualClock(Clock):
         # (t_ns, as of, seq, handle): tuples order in C, a dataclass's generated __lt__ in Python
         self._queue: list[tuple[int, int, int, Handle]] = []
         self._seq = itertools.count()
-        self._skipping: list[Callable[[int, int], int | None]] = []
+        self._skipping: list[Callable[[int, int], list[int]]] = []
 
     def now_ns(self) -> int:
         return self._now
 
-    def add_skipped_wakeups(self, latest_between: Callable[[int, int], int | None]) -> None:
+    def add_skipped_wakeups(self, between: Callable[[int, int], list[int]]) -> None:
         """Register a fast path that leaves out wake-ups the exact path schedules because they
-        decide nothing (a serial reply's arrivals and frame ends, handed over when the host
-        looks). ``latest_between(after_ns, before_ns)`` names the latest such instant strictly
-        between the two (None: none), so `run_until_idle` stands where the exact path stops."""
-        self._skipping.append(latest_between)
+        decide nothing (a serial reply's arrivals and frame ends: the host is handed the bytes
+        when it looks). ``between(after_ns, before_ns)`` lists those strictly between the two
+        instants, so `advance_until` tests its predicate and `run_until_idle` stops where the
+        exact path would. `next_event_ns` names scheduled events only."""
+        self._skipping.append(between)
+
+    def _skipped(self, after_ns: int, before_ns: int) -> list[int]:
+        return [t for between in self._skipping for t in between(after_ns, before_ns)]
 
     def call_at(self, t_ns: int, fn: Callable[[], None], as_of_ns: int | None = None) -> Handle:
         """Schedule ``fn`` at ``t_ns``. Callbacks due at one instant run in the order they were
@@ -117,6 +121,11 @@ class VirtualClock(Clock):
         """
         while not predicate():
             nxt = self.next_event_ns()
+            until = deadline_ns + 1 if nxt is None or nxt > deadline_ns else nxt
+            skipped = self._skipped(self._now, until) if self._skipping else None
+            if skipped:  # the exact path wakes there and tests the predicate
+                self._now = min(skipped)
+                continue
             if nxt is None or nxt > deadline_ns:
                 self._now = max(self._now, deadline_ns)
                 return predicate()
@@ -164,9 +173,9 @@ class VirtualClock(Clock):
                 break
             self.advance_to(nxt)
         before = 1 << 63 if limit_ns is None else limit_ns + 1
-        skipped = [t for latest in self._skipping if (t := latest(self._now, before)) is not None]
+        skipped = self._skipped(self._now, before)
         if skipped:
-            self._now = max(self._now, *skipped)
+            self._now = max(skipped)
 
 
 class RealClock(Clock):

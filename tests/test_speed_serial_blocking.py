@@ -134,3 +134,33 @@ def test_run_until_idle_at_a_ranging_reply(monkeypatch, limit_ns):
     exact = _run(monkeypatch, True, _idle_after([None, limit_ns]))
     fast = _run(monkeypatch, False, _idle_after([None, limit_ns]))
     assert fast == exact
+
+
+def _until_waiting(counts: list[int]) -> Callable[[VirtualRig], list]:
+    """Commands, each followed by `advance_until(in_waiting >= n, now + 200 ms)` (README: the
+    clock's API): the instant the predicate first holds is an exact-path wake-up."""
+
+    def program(rig: VirtualRig) -> list:
+        srf02, tic = rig.serial("srf02", timeout=0), rig.serial("tic", timeout=0)
+        seen: list = []
+        commands = [(srf02, bytes([0x00, 0x54])), (tic, bytes([0xA1, 0x00, 0x0F])), (srf02, bytes([0x00, 0x5D]))]
+        for (port, command), n in zip(commands * len(counts), counts, strict=False):
+            port.write(command)
+            held = rig.clock.advance_until(
+                lambda port=port, n=n: port.in_waiting >= n, rig.clock.now_ns() + 200_000_000
+            )
+            seen += [held, rig.clock.now_ns(), port.read(20)]
+        return seen
+
+    return program
+
+
+@settings(max_examples=examples(15), deadline=None)
+@given(st.lists(st.integers(0, 16), min_size=1, max_size=4))
+def test_advance_until_a_reply_holds_where_the_exact_path_does(counts):
+    # the lazy arrivals are no events: the predicate must still be tested at each one, or the
+    # fast path returned at the deadline (500 ms) where the exact one returned at 69.27 ms
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        exact = _run(monkeypatch, True, _until_waiting(counts))
+        fast = _run(monkeypatch, False, _until_waiting(counts))
+    assert fast == exact

@@ -349,11 +349,14 @@ class SerialLine:
         """The bit-level line's last wake-up strictly between the two instants for the frames
         now on the wire (a stop sample + 1 or a frame's end, `TxLine.next_commit_ns`), which the
         fast path may not schedule; None: none."""
+        return max(self.wakeups_between_ns(after_ns, before_ns), default=None)
+
+    def wakeups_between_ns(self, after_ns: int, before_ns: int) -> list[int]:
+        """Every such wake-up of the bit-level line strictly between the two instants."""
         frames = self.tx.frames
         if not frames:
-            return None
-        times = [t for f in frames for t in (f.stop_sample + 1, f.end) if after_ns < t < before_ns]
-        return max(times) if times else None
+            return []
+        return [t for f in frames for t in (f.stop_sample + 1, f.end) if after_ns < t < before_ns]
 
     def next_wire_event_ns(self) -> int | None:
         """The bit-level line's next wake-up for the frames on the device-to-host wire (a stop

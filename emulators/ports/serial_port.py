@@ -81,12 +81,12 @@ class SerialEndpoint:
             if pending:  # those still on the wire now need their wake-ups (nothing else is armed anew)
                 self._arm(arrivals=True)
 
-    def _skipped_wakeups(self, after_ns: int, before_ns: int) -> int | None:
-        """The bit-level line's latest wake-up strictly between the two instants that the fast
-        line does not schedule (`VirtualClock.add_skipped_wakeups`)."""
+    def _skipped_wakeups(self, after_ns: int, before_ns: int) -> list[int]:
+        """The bit-level line's wake-ups strictly between the two instants that the fast line
+        may not schedule (`VirtualClock.add_skipped_wakeups`)."""
         if self.closed or not self.line.fast:
-            return None
-        return self.line.skipped_between_ns(after_ns, before_ns)
+            return []
+        return self.line.wakeups_between_ns(after_ns, before_ns)
 
     @property
     def lazy(self) -> bool:
