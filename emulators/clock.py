@@ -103,7 +103,9 @@ class VirtualClock(Clock):
         handle.fn()
 
     def advance_to(self, t_ns: int) -> None:
-        """Run every callback due up to and including `t_ns`, then stand at `t_ns`."""
+        """Run every callback due up to and including `t_ns`, then stand at `t_ns`, or where a
+        callback's own wait (a blocking read in a `call_at` callback) has taken the clock, if
+        later: virtual time never goes back."""
         if t_ns < self._now:
             raise ValueError(f"virtual time cannot go back ({t_ns} < {self._now})")
         while True:
@@ -111,7 +113,8 @@ class VirtualClock(Clock):
             if nxt is None or nxt > t_ns:
                 break
             self._run_next()
-        self._now = t_ns
+        if t_ns > self._now:
+            self._now = t_ns
 
     def advance_until(self, predicate: Callable[[], bool], deadline_ns: int) -> bool:
         """Run events in order until `predicate()` holds or `deadline_ns` passes.
