@@ -11,21 +11,11 @@ random programs on `sonarhil.testing.VirtualRig`, fast and exact.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
 
 import pytest
 
+from fast_vs_exact import run_program as _run
 from sonarhil.testing import VirtualRig
-
-
-def _run(monkeypatch: pytest.MonkeyPatch, exact: bool, program: Callable[[VirtualRig], Any]) -> tuple[Any, list]:
-    if exact:
-        monkeypatch.setenv("SONARHIL_EXACT", "1")
-    else:
-        monkeypatch.delenv("SONARHIL_EXACT", raising=False)
-    with VirtualRig() as rig:
-        seen = program(rig)
-        return seen, rig.events
 
 
 def _reading_callback(then: str) -> Callable[[VirtualRig], list]:

@@ -19,17 +19,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from examples_budget import examples
+from fast_vs_exact import run_program as _run
 from sonarhil.testing import VirtualRig
-
-
-def _run(monkeypatch: pytest.MonkeyPatch, exact: bool, program: Callable[[VirtualRig], Any]) -> tuple[Any, list]:
-    if exact:
-        monkeypatch.setenv("SONARHIL_EXACT", "1")
-    else:
-        monkeypatch.delenv("SONARHIL_EXACT", raising=False)
-    with VirtualRig() as rig:
-        seen = program(rig)
-        return seen, rig.events
 
 
 def _own_reply(rig: VirtualRig) -> list:

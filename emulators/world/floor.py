@@ -133,19 +133,24 @@ class WorldMotion:
             consts = self._motion_consts.get(id(p))
             if consts is None:
                 consts = self._motion_consts[id(p)] = self._phase_consts(p)
-            drive, ux, uy, k, c, s = consts
-            if drive:
-                x, y = ux * df, uy * df
-            else:
-                dth = ux * df
-                x, y = uy * dth, self.mount.x_cm * dth
-            if k is None:
-                sx, sy = c * x - s * y, s * x + c * y
-            else:
-                sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[k]
+            sx, sy = self._sensor_motion(consts, df)
             dx += sx
             dy += sy
         return dx / 100.0, dy / 100.0
+
+    def _sensor_motion(self, consts: tuple[Any, ...], df: Any) -> tuple[Any, Any]:
+        """The sensor's motion in its own axes (cm) for a phase fraction ``df``: a float for
+        one frame, a numpy array for a block; the same IEEE operations either way, so a
+        block's frames equal the frame-by-frame values."""
+        drive, ux, uy, rot, c, s = consts
+        if drive:
+            x, y = ux * df, uy * df
+        else:
+            dth = ux * df
+            x, y = uy * dth, self.mount.x_cm * dth
+        if rot is None:
+            return c * x - s * y, s * x + c * y
+        return ((x, y), (-y, x), (-x, -y), (y, -x))[rot]
 
     def frame_block(self, o: int, f: int, j: int) -> FrameBlock | None:
         """Frames ``j..`` of period ``f`` from ``o`` (at most `BLOCK_FRAMES`) that lie inside
@@ -171,23 +176,13 @@ class WorldMotion:
         consts = self._motion_consts.get(id(p))
         if consts is None:
             consts = self._motion_consts[id(p)] = self._phase_consts(p)
-        drive, ux, uy, rot, c, s = consts
         seg = self._squal_segments.get((id(p), False))
         if seg is None:
             seg = self._squal_segments[(id(p), False)] = self._segment(a, p, False)
         patches, squal = seg
         ts = o + np.arange(first - 1, last + 1, dtype=np.int64) * f  # the frames' edges
         fr = (ts - a) / (b - a)  # inside the phase: in [0, 1], as `Phase.frac`'s clamp leaves it
-        df = fr[1:] - fr[:-1]
-        if drive:
-            x, y = ux * df, uy * df
-        else:
-            dth = ux * df
-            x, y = uy * dth, self.mount.x_cm * dth
-        if rot is None:
-            sx, sy = c * x - s * y, s * x + c * y
-        else:
-            sx, sy = ((x, y), (-y, x), (-x, -y), (y, -x))[rot]
+        sx, sy = self._sensor_motion(consts, fr[1:] - fr[:-1])
         mx, my = (0.0 + sx) / 100.0, (0.0 + sy) / 100.0
         moved = (mx != 0.0) | (my != 0.0)
         if patches is None:
