@@ -80,6 +80,11 @@ class VirtualClock(Clock):
     def _skipped(self, after_ns: int, before_ns: int) -> list[int]:
         return [t for between in self._skipping for t in between(after_ns, before_ns)]
 
+    def last_skipped_ns(self, before_ns: int | None = None) -> int | None:
+        """The latest wake-up a fast path left out after the present (and before ``before_ns``):
+        where the exact path's last wake-up for it would stand (None: none)."""
+        return max(self._skipped(self._now, 1 << 63 if before_ns is None else before_ns), default=None)
+
     def call_at(self, t_ns: int, fn: Callable[[], None], as_of_ns: int | None = None) -> Handle:
         """Schedule ``fn`` at ``t_ns``. Callbacks due at one instant run in the order they were
         scheduled; ``as_of_ns`` (a later instant, before ``t_ns``) makes this one count as
@@ -175,10 +180,9 @@ class VirtualClock(Clock):
             if nxt is None or (limit_ns is not None and nxt > limit_ns):
                 break
             self.advance_to(nxt)
-        before = 1 << 63 if limit_ns is None else limit_ns + 1
-        skipped = self._skipped(self._now, before)
-        if skipped:
-            self._now = max(skipped)
+        last = self.last_skipped_ns(None if limit_ns is None else limit_ns + 1)
+        if last is not None:
+            self._now = last
 
 
 class RealClock(Clock):

@@ -363,11 +363,6 @@ class SerialLine:
         sample + 1 or a frame's end; the fast line skips the ends)."""
         return self.tx.next_commit_ns()
 
-    def wire_end_ns(self) -> int | None:
-        """When the last frame now on the device-to-host wire ends (None: the wire is idle):
-        the bit-level line's last wake-up for it, which the fast path does not schedule."""
-        return max((f.end for f in self.tx.frames), default=None)
-
     def host_busy_until(self) -> int:
         """When the host's UART has sent everything written so far."""
         return self._host_free

@@ -57,17 +57,6 @@ def registered() -> dict[str, SerialEndpoint]:
         return dict(_ENDPOINTS)
 
 
-def quiet_ns(clock: VirtualClock) -> int | None:
-    """When the serial lines on ``clock`` fall quiet: the latest end of a frame still on a
-    wire, later than the present (None: none). The bit-level line wakes at each frame's end,
-    so a ``timeout=None`` read that finds nothing more scheduled stands there; the fast line
-    and the lazy arrivals do not schedule it (it decides nothing), so the read goes there
-    itself, or it would give up earlier than on the exact path (tests/test_speed_serial_blocking.py)."""
-    ends = [t for ep in registered().values() if ep.clock is clock and (t := ep.line.wire_end_ns()) is not None]
-    end = max(ends, default=None)
-    return end if end is not None and end > clock.now_ns() else None
-
-
 def install() -> None:
     """Let `serial.serial_for_url` find this handler (idempotent)."""
     if PACKAGE not in serial.protocol_handler_packages:
@@ -164,7 +153,7 @@ class Serial(SerialBase):
             if self._timeout is None:
                 while not have():
                     nxt = clock.next_event_ns()
-                    if nxt is None and (quiet := quiet_ns(clock)) is not None:
+                    if nxt is None and (quiet := clock.last_skipped_ns()) is not None:
                         clock.advance_to(quiet)  # another line's last frame end (a fast line)
                         ep.service()
                         continue
@@ -194,7 +183,7 @@ class Serial(SerialBase):
         ready = lambda: ep.host_ready_ns(size)  # noqa: E731
         if self._timeout is None:
             while not clock.advance_to_ready(ready, None):  # nothing scheduled
-                quiet = quiet_ns(clock)
+                quiet = clock.last_skipped_ns()
                 if quiet is None:
                     ep.note(
                         "violation",
