@@ -14,7 +14,6 @@ rule, the readings check and the program's own exit). Exit 0 when nothing at or 
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import os
 import sys
@@ -239,9 +238,7 @@ def normalise(finding: Any) -> dict[str, Any]:
 
 def run_rules(events: list[dict[str, Any]], header: dict[str, Any]) -> list[Any]:
     """Every rule; the header goes to rules that take it."""
-    if "header" in inspect.signature(check_trace).parameters:
-        return list(check_trace(events, header=header))
-    return list(check_trace(events))
+    return list(check_trace(events, header=header))
 
 
 def _rule_info(name: str) -> tuple[str, str]:
