@@ -21,7 +21,7 @@ are not the device's requests. It reads only `protocol` and trace events, so it 
 the same way.
 
 `check_readings(events, readings)` compares each reading with the device's latest value at the
-line's time, within the unit's resolution, and returns `ReadingFinding`s (rule
+line's time, within the unit's resolution, and returns `Finding`s (rule
 ``readings-match-device``): a wrong value (with a hint when it is the bytes swapped or the
 number in another unit), a stale value (one the device presented before), a reading of a
 device nothing read yet, and lines that look like readings but break the schema.
@@ -33,9 +33,10 @@ import bisect
 import json
 import math
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
+from conformance.rules.base import Finding
 from protocol import adns3080 as adns
 from protocol import cmps03, srf02, tic
 
@@ -90,31 +91,6 @@ class Presented:
     values: dict[str, int]
     unit: str = ""
     data: bytes = b""
-
-
-@dataclass(frozen=True)
-class ReadingFinding:
-    """A finding of this check, shaped as the rules' findings (``as_dict`` keys)."""
-
-    t_ns: int
-    port: str
-    message: str
-    severity: str = "error"
-    fact: str = ""
-    evidence: dict[str, Any] = field(default_factory=dict)
-    rule: str = RULE
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "rule": self.rule,
-            "severity": self.severity,
-            "message": self.message,
-            "t_ns": self.t_ns,
-            "port": self.port,
-            "fact": self.fact,
-            "facts": [self.fact] if self.fact else [],
-            "evidence": self.evidence,
-        }
 
 
 # --------------------------------------------------------------------------- the DUT's lines
@@ -702,7 +678,7 @@ class _Index:
 
 def check_readings(
     events: Iterable[Event], readings: Iterable[Reading], *, lag_ns: int = DEFAULT_LAG_NS
-) -> list[ReadingFinding]:
+) -> list[Finding]:
     """Each reading against the device's value at its time (see the module docstring).
 
     A reading matches the latest value the device presented before the line was seen, or
@@ -711,7 +687,7 @@ def check_readings(
     reading that matches neither is stale when it matches one of the STALE_LOOKBACK values
     before, else wrong."""
     index = _Index(presented_values(events))
-    out: list[ReadingFinding] = []
+    out: list[Finding] = []
     last_match: dict[tuple[str, str], int] = {}
     for r in readings:
         key = (r.device, r.quantity)
@@ -720,11 +696,12 @@ def check_readings(
         fact = FACTS[r.device]
         if n == 0:
             out.append(
-                ReadingFinding(
+                Finding(
+                    RULE,
                     r.t_ns,
                     r.port or r.device,
                     f"{r.device} {r.quantity} printed ({r.text}) before the device presented any on the wire",
-                    fact=fact,
+                    fact=(fact,),
                     evidence=evidence,
                 )
             )
@@ -751,17 +728,17 @@ def check_readings(
         else:
             message = f"{r.device} {r.quantity}: the line ({r.text}) is not what the device presented: {_show(latest)}"
             message += _hint(r, latest)
-        out.append(ReadingFinding(r.t_ns, latest.port, message, fact=fact, evidence=evidence))
+        out.append(Finding(RULE, r.t_ns, latest.port, message, fact=(fact,), evidence=evidence))
     return out
 
 
-def schema_finding(t_ns: int, lineno: int, text: str, why: str) -> ReadingFinding:
+def schema_finding(t_ns: int, lineno: int, text: str, why: str) -> Finding:
     """A line that names a device but is not a valid reading (docs/conform.md's schema)."""
-    return ReadingFinding(
+    return Finding(
+        RULE,
         t_ns,
         "stdout",
         f"line {lineno} is not a valid reading ({why}): {text.strip()[:120]}",
         severity="warning",
-        fact="",
         evidence={"line": text.strip(), "lineno": lineno},
     )

@@ -119,7 +119,7 @@ class LineReader:
         self.now_ns = now_ns
         self.echo: Any = echo if echo is not None else sys.stdout
         self.readings: list[rd.Reading] = []
-        self.bad: list[rd.ReadingFinding] = []
+        self.bad: list[rd.Finding] = []
         self.lines = 0
         self._buf = b""
         self._thread = threading.Thread(target=self._run, name="conform-stdout", daemon=True)

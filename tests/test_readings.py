@@ -65,7 +65,7 @@ def test_swapped_bytes_are_found_and_named(v):
     swapped = (v & 0xFF) << 8 | v >> 8
     assume(abs(swapped - v) > 1)
     (f,) = rd.check_readings(srf02_serial_trace([v]), [reading(80, device="srf02", value=swapped, unit="cm")])
-    assert f.rule == "readings-match-device" and f.severity == "error" and f.fact == "SRF02-RES-1"
+    assert f.rule == "readings-match-device" and f.severity == "error" and f.fact == ("SRF02-RES-1",)
     assert "bytes swapped" in f.message and f.evidence["device_value"] == {"range": v}
     assert f.evidence["bytes"] == v.to_bytes(2, "big").hex() and f.t_ns == 80 * MS
 
@@ -218,7 +218,7 @@ def test_adns_deltas_are_signed_counts(dx, dy):
     assert rd.check_readings(evs, ok) == []
     if dx < 0:
         (f,) = rd.check_readings(evs, [reading(6, device="adns3080", quantity="dx", value=dx + 256)])
-        assert f.fact == "ADNS-MOT-2"
+        assert f.fact == ("ADNS-MOT-2",)
 
 
 def test_adns_register_reads_split_over_two_transfers():
