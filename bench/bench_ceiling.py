@@ -131,36 +131,30 @@ def replay_objects_cost(tape_dir: Path) -> tuple[float, int]:
     return time.perf_counter() - t0, calls
 
 
-def parts_of(stamps: dict[str, float], wall: float, cpu: float, spawn: float, exit_: float) -> dict[str, Any]:
-    """One ceiling process's parts (wall and CPU s) from its stamps; ``load``: reading the tape."""
-    w = c = stamps  # perf_counter stamps by name, process_time stamps as "cpu_<name>"
-    mission_w = w["mission"] - w["loaded"] - w["integrate_s"] - w["localize_s"]
-    mission_c = c["cpu_mission"] - c["cpu_loaded"] - c["cpu_integrate_s"] - c["cpu_localize_s"]
-    return {
-        "wall": {
-            "startup": w["start"] - spawn,
-            "imports": w["imported"] - w["start"],
-            "load": w["loaded"] - w["imported"],
-            "mission": mission_w,
-            "integrate": w["integrate_s"],
-            "localize": w["localize_s"],
-            "evaluation": w["evaluated"] - w["mission"],
-            "outputs": w["written"] - w["evaluated"],
-            "exit": exit_ - w["written"],
-        },
-        "cpu": {
-            "startup": c["cpu_start"],
-            "imports": c["cpu_imported"] - c["cpu_start"],
-            "load": c["cpu_loaded"] - c["cpu_imported"],
-            "mission": mission_c,
-            "integrate": c["cpu_integrate_s"],
-            "localize": c["cpu_localize_s"],
-            "evaluation": c["cpu_evaluated"] - c["cpu_mission"],
-            "outputs": c["cpu_written"] - c["cpu_evaluated"],
-            "exit": cpu - c["cpu_written"],
-        },
-        "whole": (wall, cpu),
-    }
+def parts_of(stamps: dict[str, float], cpu: float, spawn: float, exit_: float) -> dict[str, dict[str, float]]:
+    """One ceiling process's parts, ``"wall"`` and ``"cpu"`` s, from its stamps (perf_counter by
+    name, process_time as ``cpu_<name>``: CPU since the process began, so its start-up is the
+    first stamp), the parent's spawn and exit times and the child's whole CPU; ``load``:
+    reading the recording, not part of a run."""
+
+    def split(prefix: str, began: float, ended: float) -> dict[str, float]:
+        def at(name: str) -> float:
+            return stamps[prefix + name]
+
+        inside = at("integrate_s") + at("localize_s")
+        return {
+            "startup": at("start") - began,
+            "imports": at("imported") - at("start"),
+            "load": at("loaded") - at("imported"),
+            "mission": at("mission") - at("loaded") - inside,
+            "integrate": at("integrate_s"),
+            "localize": at("localize_s"),
+            "evaluation": at("evaluated") - at("mission"),
+            "outputs": at("written") - at("evaluated"),
+            "exit": ended - at("written"),
+        }
+
+    return {"wall": split("", spawn, exit_), "cpu": split("cpu_", 0.0, cpu)}
 
 
 def main() -> int:
@@ -196,7 +190,7 @@ def main() -> int:
             phases = d / f"phases{i}.json"
             replay_cmd = [py, str(BENCH / "ceiling_replay.py"), str(tape), str(d / "ceiling"), "--phases", str(phases)]
             wall, cpu, spawn, exit_ = timed(replay_cmd)
-            p = parts_of(json.loads(phases.read_text()), wall, cpu, spawn, exit_)
+            p = parts_of(json.loads(phases.read_text()), cpu, spawn, exit_)
             parts.append(p)
             rows["ceiling"].append((wall - p["wall"]["load"], cpu - p["cpu"]["load"]))
             real = d / f"run{i}"

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ceiling_tape import Ports, Tape, encode, recorders, save_streams
+from ceiling_tape import PORTS, Ports, Tape, encode, recorders, save_streams
 
 OWN_MODULES = ("__main__", "ceiling_record", "ceiling_tape")
 
@@ -53,16 +53,8 @@ def record(tape_dir: Path, out: Path, run_args: list[str]) -> int:
     def run_mission(ports: Any, clock: Any, config: Any, operator: Any, observer: Any, *, progress: Any = None) -> Any:
         if progress is not None or getattr(ports, "robot", None) is not None:
             raise SystemExit("ceiling_record: record with --no-progress and without --firmware")
-        objs = recorders(
-            tape,
-            srf02=ports.srf02,
-            tic=ports.tic,
-            smbus=ports.smbus,
-            spi=ports.spi,
-            clock=clock,
-            operator=operator,
-            observer=observer,
-        )
+        seen_ports = {name: getattr(ports, name) for name in PORTS}
+        objs = recorders(tape, **seen_ports, clock=clock, operator=operator, observer=observer)
         return real["run_mission"](Ports(objs), objs["clock"], config, objs["operator"], objs["observer"])
 
     def evaluate_mission(result: Any, truth: Any, *, meta: dict[str, Any], wall_s: float, max_range_cm: float) -> Any:

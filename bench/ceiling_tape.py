@@ -12,14 +12,15 @@ Two replays of a tape, both without a device, a line model or a clock behind the
 - `checked_objects`: every access must be the tape's next entry (the same object, kind, name
   and arguments; anything else raises `Divergence`), and it returns what was recorded. This
   proves a replayed run is the recorded run, call for call.
-- `fast_objects`: what costs the least Python allows. Each method is the ``__next__`` of an
-  iterator over the values it returned (a method that only ever returned None is a function
-  that returns None), each attribute read a property over its values; no argument is looked
-  at. The same values in the same order per method, which the checked replay proves is
-  enough: a run that makes the recorded calls in the recorded order gets the recorded values.
+- `fast_objects`: what costs the least Python allows. Each method hands out the values it
+  returned, in order, through a built-in where one fits (an iterator's ``__next__``,
+  ``partial(next, it)``; ``set().discard`` for one that only ever returned None: see
+  `_method`), each attribute read a property over its values; no argument is looked at. The
+  same values in the same order per method, which the checked replay proves is enough: a run
+  that makes the recorded calls in the recorded order gets the recorded values.
 
-Values are stored as JSON (`encode`/`decode`: bytes, bytearrays and tuples tagged so they come
-back as the same type); nothing here unpickles or evaluates anything. Only the standard
+Values are stored as JSON (`encode`/`decode`: bytes, bytearrays, tuples and dicts tagged so
+they come back as the same type); nothing here unpickles or evaluates anything. Only the standard
 library is imported, so a replay process imports the mapper and what it needs, not the
 emulators.
 """
