@@ -205,11 +205,24 @@ def main() -> int:
         n_modules = len(json.loads((tape / "modules.json").read_text()))
         replay_modules = json.loads((d / "phases0.json").read_text())["modules"]
     load_after = os.getloadavg()
-    report(rows, parts, sim, n_entries, n_modules, replay_modules, (objects_s, objects_calls), load_before, load_after)
+    what = "default run" if args.stops is None else f"sonarhil run --stops {args.stops}"
+    report(
+        what,
+        rows,
+        parts,
+        sim,
+        n_entries,
+        n_modules,
+        replay_modules,
+        (objects_s, objects_calls),
+        load_before,
+        load_after,
+    )
     return 0
 
 
 def report(
+    what: str,
     rows: dict[str, list[tuple[float, float]]],
     parts: list[dict[str, Any]],
     sim: float,
@@ -229,7 +242,7 @@ def report(
         "ceiling": "ceiling: the mapper's whole job on replayed ports",
         "run": "sonarhil run --no-progress --out DIR (baseline)",
     }
-    print(f"default run: {sim:.3f} s simulated; tape: {n_entries} entries; repeat {len(parts)}, medians")
+    print(f"{what}: {sim:.3f} s simulated; tape: {n_entries} entries; repeat {len(parts)}, medians")
     print(
         f"load average {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} before, "
         f"{load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} after"
