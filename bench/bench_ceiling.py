@@ -162,6 +162,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="timed processes of each row (default 3)")
     ap.add_argument("--stops", type=int, default=None, help="only the first N stops (default: the whole tour)")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
     py = sys.executable
     run_args = [] if args.stops is None else ["--stops", str(args.stops)]
     load_before = os.getloadavg()
@@ -196,6 +198,7 @@ def main() -> int:
             real = d / f"run{i}"
             rows["run"].append(timed([py, "-m", "sonarhil", "run", "--no-progress", "--out", str(real), *run_args])[:2])
         problems = [f"the ceiling wrote a different {x}" for x in [same_outputs(rec, d / "ceiling")] if x]
+        problems += [f"the plain run wrote a different {x}" for x in [same_outputs(rec, d / "run0")] if x]
         if (d / "run0" / "trace.jsonl").read_bytes() != (rec / "trace.jsonl").read_bytes():
             problems.append("the recorded run's trace is not the plain run's (the recorders changed the run)")
         if problems:
