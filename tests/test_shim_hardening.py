@@ -199,12 +199,16 @@ def test_a_request_slower_than_the_timeout_is_cut_but_one_inside_it_is_served(se
 def test_an_idle_connection_that_holds_nothing_is_closed_but_an_open_device_is_not(served_i2c):
     server = served_i2c.server
     server.idle_timeout_ns = S // 2
+    connecting = time.monotonic()
     silent = raw(server)  # connects and never sends
     unserved = raw(server)  # its OPEN failed: holds nothing
     assert ask(unserved, wire.OP_OPEN, wire.encode_open(wire.KIND_I2C, os.getpid(), "/dev/i2c-7")) == errno.ENOENT
     quiet = raw(server)  # holds /dev/i2c-1 open and says nothing for 3 idle timeouts
     assert ask(quiet, wire.OP_OPEN, wire.encode_open(wire.KIND_I2C, os.getpid(), "/dev/i2c-1")) == 0
-    assert 0.3 < closed_within(silent, 5.0) < 4.0
+    closed_within(silent, 5.0)
+    # idle since it connected, so not before the timeout from then (measured from the connect
+    # call, which the server's accept can only follow); the set-up above may take long under load
+    assert 0.5 <= time.monotonic() - connecting < 4.0
     closed_within(unserved, 5.0)
     time.sleep(1.5)
     assert ask(quiet, wire.OP_I2C, wire.encode_i2c([wire.I2CWireMsg(0x60, True, 1)])) == 0
