@@ -65,17 +65,53 @@ class VirtualClock(Clock):
         self._queue: list[tuple[int, int, int, Handle]] = []
         self._seq = itertools.count()
         self._skipping: list[Callable[[int, int], list[int]]] = []
+        self._skipped_as_of: list[Callable[[int], tuple[int, int] | None]] = []
+        self._issued = -1  # the last sequence number handed out
+        self._ran = (-(1 << 62), -1)  # (instant, last sequence number) after the latest callback run
+        self._running: tuple[int, int, int] | None = None  # (t_ns, as of, seq) of the callback running now
 
     def now_ns(self) -> int:
         return self._now
 
-    def add_skipped_wakeups(self, between: Callable[[int, int], list[int]]) -> None:
+    def add_skipped_wakeups(
+        self, between: Callable[[int, int], list[int]], as_of: Callable[[int], tuple[int, int] | None] | None = None
+    ) -> None:
         """Register a fast path that leaves out wake-ups the exact path schedules because they
         decide nothing (a serial reply's arrivals and frame ends: the host is handed the bytes
         when it looks). ``between(after_ns, before_ns)`` lists those strictly between the two
         instants, so `advance_until` tests its predicate and `run_until_idle` stops where the
-        exact path would. `next_event_ns` names scheduled events only."""
+        exact path would. ``as_of(t_ns)`` (optional) says when the exact path would have
+        scheduled a left-out wake-up at ``t_ns``: (the instant, the last sequence number handed
+        out before it, `issued_seq`; -1: before anything else scheduled at that instant), None:
+        none there; so one at the instant of a scheduled event comes first where the exact
+        path's would have (`_skipped_first`).
+        `next_event_ns` names scheduled events only."""
         self._skipping.append(between)
+        if as_of is not None:
+            self._skipped_as_of.append(as_of)
+
+    def _before(self, t_ns: int, nxt: int | None) -> bool:
+        """Whether instant ``t_ns`` comes before the next scheduled event (at ``nxt``)."""
+        if nxt is None or t_ns < nxt:
+            return True
+        return t_ns == nxt and bool(self._skipped_as_of) and self._skipped_first(t_ns)
+
+    def _skipped_first(self, t_ns: int) -> bool:
+        """Whether a left-out wake-up at ``t_ns`` would run before the scheduled event at the
+        head of the queue (also at ``t_ns``): scheduled earlier than it on the exact path."""
+        head = self._queue[0][1:3]
+        return any((a := as_of(t_ns)) is not None and a < head for as_of in self._skipped_as_of)
+
+    def issued_after_callbacks_at(self, t_ns: int) -> int:
+        """The last sequence number handed out by the callbacks run at instant ``t_ns`` (-1:
+        none ran there): an exact wake-up a fast path left out at ``t_ns`` comes after them."""
+        t, seq = self._ran
+        return seq if t == t_ns else -1
+
+    def issued_seq(self) -> int:
+        """The sequence number of the callback scheduled last (ties at one instant and one
+        ``as of`` run in this order)."""
+        return self._issued
 
     def _skipped(self, after_ns: int, before_ns: int) -> list[int]:
         return [t for between in self._skipping for t in between(after_ns, before_ns)]
@@ -91,6 +127,7 @@ class VirtualClock(Clock):
         scheduled then: a fast path that skips a model's wake-ups arms the next as the last
         skipped one would have, so ties with other ports' callbacks break as on the exact path."""
         handle = Handle(max(int(t_ns), self._now), next(self._seq), fn)
+        self._issued = handle.seq
         as_of = self._now if as_of_ns is None else max(self._now, min(int(as_of_ns), handle.t_ns))
         heapq.heappush(self._queue, (handle.t_ns, as_of, handle.seq, handle))
         return handle
@@ -103,9 +140,22 @@ class VirtualClock(Clock):
 
     def _run_next(self) -> None:
         """Pop the next event (`next_event_ns` has dropped cancelled ones), stand at it, run it."""
-        t, _, _, handle = heapq.heappop(self._queue)
+        t, as_of, seq, handle = heapq.heappop(self._queue)
         self._now = t
-        handle.fn()
+        outer, self._running = self._running, (t, as_of, seq)
+        try:
+            handle.fn()
+        finally:
+            self._running = outer
+            self._ran = (t, self._issued)
+
+    def running_as_of(self) -> tuple[int, int] | None:
+        """When the callback running at the present instant counts as scheduled, and its
+        sequence number (None: none is, or its own wait has taken the clock past its instant):
+        a fast path that leaves out a wake-up at this instant tells by it whether the exact
+        path's has run before."""
+        running = self._running
+        return running[1:] if running is not None and running[0] == self._now else None
 
     def advance_to(self, t_ns: int) -> None:
         """Run every callback due up to and including `t_ns`, then stand at `t_ns`, or where a
@@ -137,6 +187,10 @@ class VirtualClock(Clock):
             if nxt is None or nxt > deadline_ns:
                 self._now = max(self._now, deadline_ns)
                 return predicate()
+            if self._skipped_as_of and nxt > self._now and self._skipped_first(nxt):
+                self._now = nxt  # the exact path's wake-up there runs before that event: test first
+                if predicate():
+                    return True
             self._run_next()
         return True
 
@@ -146,7 +200,8 @@ class VirtualClock(Clock):
 
         ``ready_at()`` says when what is waited for will hold, from what is scheduled now
         (None: not known yet; at or before the present: holds now); it is asked again after
-        each event, which may bring it forward. An event at that very instant runs first.
+        each event, which may bring it forward. An event at that very instant runs first,
+        unless the left-out wake-up that makes it ready would have been scheduled before it.
         Stops at ``deadline_ns`` (events due then run; None: when nothing is scheduled).
         Returns whether it stood at a ready instant."""
         while True:
@@ -154,7 +209,7 @@ class VirtualClock(Clock):
             if t is not None and t <= self._now:
                 return True
             nxt = self.next_event_ns()
-            if t is not None and (nxt is None or t < nxt) and (deadline_ns is None or t <= deadline_ns):
+            if t is not None and (deadline_ns is None or t <= deadline_ns) and self._before(t, nxt):
                 self._now = t
                 return True
             if nxt is None or (deadline_ns is not None and nxt > deadline_ns):

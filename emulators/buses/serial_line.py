@@ -130,6 +130,7 @@ class TxLine:
         self._level = 1
         self.fast_frames = 0  # frames without a bit timeline (see `add`)
         self.exact_frames = 0
+        self.gone_end = -(1 << 62)  # the latest end of a fast frame taken off the wire
 
     def add(self, driver: str, value: int, config: LineConfig, start_ns: int, *, fast: bool = False) -> list[_Frame]:
         """Schedule one frame; returns the other drivers' frames it overlaps (a collision).
@@ -201,6 +202,7 @@ class TxLine:
         if horizon_ns > self._committed:
             self._committed = horizon_ns
         if prune:  # a frame ends after its stop sample: only those can have ended
+            self.gone_end = max([self.gone_end, *(f.end for f in self.frames if f.end <= horizon_ns)])
             self.frames = [f for f in self.frames if f.end > horizon_ns]
             self.fast_frames = len(self.frames)
         return out
@@ -352,11 +354,14 @@ class SerialLine:
         return max(self.wakeups_between_ns(after_ns, before_ns), default=None)
 
     def wakeups_between_ns(self, after_ns: int, before_ns: int) -> list[int]:
-        """Every such wake-up of the bit-level line strictly between the two instants."""
+        """Every such wake-up of the bit-level line strictly between the two instants (a frame
+        handed over already has only its end left: the poll that handed it over passed its
+        arrival)."""
         frames = self.tx.frames
         if not frames:
             return []
-        return [t for f in frames for t in (f.stop_sample + 1, f.end) if after_ns < t < before_ns]
+        times = [t for f in frames for t in ((f.end,) if f.delivered else (f.stop_sample + 1, f.end))]
+        return [t for t in times if after_ns < t < before_ns]
 
     def next_wire_event_ns(self) -> int | None:
         """The bit-level line's next wake-up for the frames on the device-to-host wire (a stop
@@ -460,10 +465,16 @@ class SerialLine:
         stops.sort()
         return stops
 
-    def arrival_at(self, t_ns: int) -> bool:
-        """Whether a device byte on its way to the host whole has its stop sample at ``t_ns``."""
+    def skipped_wakeup_at(self, t_ns: int, arrivals: bool) -> bool:
+        """Whether the bit-level line wakes at ``t_ns`` for a frame on the wire where this fast
+        line does not: at a frame's end (never scheduled here) or, with ``arrivals`` (a port
+        that hands arrivals over when the host looks), at a stop sample + 1. That wake-up
+        polls to ``t_ns + 1``, so it decides a device-side character due then one ns before
+        the wake-up the fast line asks for (the character's stop sample + 1)."""
         frames = self.tx.frames
-        return bool(frames) and self._fast_to_host() and any(f.stop_sample == t_ns and not f.delivered for f in frames)
+        if not frames or not self._fast_to_host():
+            return False
+        return any(f.end == t_ns or (arrivals and not f.delivered and f.stop_sample + 1 == t_ns) for f in frames)
 
     def take_host_before(self, t_ns: int) -> list[tuple[int, bytes]]:
         """The host-readable bytes of the fast frames whose stop sample is before ``t_ns``

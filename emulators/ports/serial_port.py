@@ -11,9 +11,15 @@ Lazy arrivals (virtual time, the line's fast path, no ``host_sink``): a device b
 at the host decides nothing for the line or the model, so the clock is not woken for it.
 The bytes are handed over when the host looks (``host_rx``, `take_host_rx`, `service`, a
 transport's read that goes straight to `host_ready_ns`), filtered by the clock's present,
-as the wake-up at each arrival would have delivered them. Where such a wake-up would also
+as the wake-up at each arrival would have delivered them. Where such a wake-up, or the
+bit-level line's wake-up at a frame's end (which the fast line never schedules), would also
 have decided a device-side character (it polls one ns past its own time), the callback is
-armed there instead, so the model gets every byte at the same instant as before.
+armed there instead, so the model gets every byte at the same instant as before. The
+left-out wake-ups still count where the exact path's would act: a host action at one of them
+comes after it (`_host_acts`), a frame end the host looked at 1 ns before stays a wake-up
+(`service`), and each says when the exact path would have armed it (`_skipped_as_of`), so a
+callback at its instant runs after it where it would have
+(tests/test_speed_review_frame_ends.py).
 """
 
 from __future__ import annotations
@@ -59,10 +65,15 @@ class SerialEndpoint:
         self._armed_at: int | None = None
         self._as_of: int | None = None  # the instant the armed callback counts as scheduled at (`_arm`)
         self._model_t_ns = -(1 << 62)  # the latest time given to the model (receive, poll)
+        # a left-out wake-up (a frame's end, an arrival) that the host's look one ns before
+        # passed (`service`), where the bit-level line's port still has its wake-up armed
+        self._stale_ns: int | None = None
         self.late_stamps = 0
         self.closed = False
+        self._tick_ns = -(1 << 62)  # the port's last own wake-up (`_skipped_as_of`)
+        self._tick_seq = -1  # the clock's last sequence number after it had armed then
         if isinstance(clock, VirtualClock):
-            clock.add_skipped_wakeups(self._skipped_wakeups)
+            clock.add_skipped_wakeups(self._skipped_wakeups, self._skipped_as_of)
 
     @property
     def device_line(self) -> LineConfig:
@@ -86,7 +97,24 @@ class SerialEndpoint:
         may not schedule (`VirtualClock.add_skipped_wakeups`)."""
         if self.closed or not self.line.fast:
             return []
-        return self.line.wakeups_between_ns(after_ns, before_ns)
+        skipped = self.line.wakeups_between_ns(after_ns, before_ns)
+        stale = self._stale_ns
+        if stale is not None and after_ns < stale < before_ns:
+            skipped.append(stale)
+        return skipped
+
+    def _skipped_as_of(self, t_ns: int) -> tuple[int, int] | None:
+        """When the bit-level line's port would have armed a wake-up at ``t_ns`` that the fast
+        line leaves out (`VirtualClock.add_skipped_wakeups`): at its wake-up before, its own
+        (then after what was scheduled by then) or a left-out one (then after the callbacks run
+        at that instant, before whatever the host did there after); None: none at ``t_ns``."""
+        if t_ns not in self._skipped_wakeups(t_ns - 1, t_ns + 1):
+            return None
+        gone = self.line.tx.gone_end  # a frame end already off the wire (a wake-up left out too)
+        left_out = max([*self._skipped_wakeups(self._tick_ns, t_ns), gone if gone < t_ns else self._tick_ns])
+        if left_out > self._tick_ns:  # after the callbacks run there, before what the host did after
+            return left_out, self.clock.issued_after_callbacks_at(left_out)  # type: ignore[attr-defined]
+        return self._tick_ns, self._tick_seq
 
     @property
     def lazy(self) -> bool:
@@ -123,10 +151,30 @@ class SerialEndpoint:
                 self._deliver_all(arrived)
 
     # --- host side -----------------------------------------------------------------------
+    def _host_acts(self, now: int) -> None:
+        """Bring line and model up to a host action at ``now`` (a write, a break, new settings).
+        Where the bit-level line's port wakes at ``now`` and the fast one does not (a frame's
+        end; a lazy arrival), that wake-up has run before the action (which then polls to
+        ``now + 1`` as it did) when the host got to ``now`` by running the clock, or acts in a
+        callback scheduled after that wake-up was armed (`VirtualClock.running_as_of`)."""
+        lazy = self._virtual and self._host_sink is None and self.line.fast
+        horizon = now
+        if isinstance(self.clock, VirtualClock) and self._left_out_at(now, lazy):
+            running = self.clock.running_as_of()
+            armed = self._skipped_as_of(now)
+            if running is None or (armed is not None and armed < running):
+                horizon = now + 1
+        self._service_at(horizon)
+
+    def _left_out_at(self, t_ns: int, lazy: bool) -> bool:
+        """Whether the bit-level line's port wakes at ``t_ns`` and this fast one does not (a
+        frame's end, one the host's look took off the wire, or with ``lazy`` an arrival)."""
+        return self.line.fast and (self.line.skipped_wakeup_at(t_ns, lazy) or t_ns == self._stale_ns)
+
     def set_host(self, config: LineConfig, host_input: HostInput | None = None, source: str | None = None) -> bool:
         with self.lock:
             now = self.clock.now_ns()
-            self._service_at(now)
+            self._host_acts(now)
             if self.lazy and self.line.host_arrivals():  # new settings may hand the bytes on the wire
                 # to the bit model: wake where the bit-level line would next (an arrival or a frame's end)
                 self._arm(arrivals=True, ends=True)
@@ -144,7 +192,7 @@ class SerialEndpoint:
             else:
                 now = max(int(t_ns), self._model_t_ns)
                 self.late_stamps += now != t_ns
-            self._service_at(now)
+            self._host_acts(now)
             end = self.line.host_write(now, bytes(data))
             self._arm()
             return end
@@ -152,7 +200,7 @@ class SerialEndpoint:
     def host_break(self, duration_ns: int) -> int:
         with self.lock:
             now = self.clock.now_ns()
-            self._service_at(now)
+            self._host_acts(now)
             end = self.line.host_break(now, duration_ns)
             self._arm()
             return end
@@ -194,6 +242,9 @@ class SerialEndpoint:
         for out in emits:
             driver = getattr(out, "driver", self.name)
             self.line.device_write(max(out.t_ns, now), out.data, driver=driver)
+        if emits and isinstance(self.clock, VirtualClock):  # the bit-level port arms the reply's first wake-up now
+            self._tick_ns = max(self._tick_ns, self.clock.now_ns())
+            self._tick_seq = self.clock.issued_seq()
 
     def _service_at(self, now: int) -> None:
         """Bring line and model up to ``now`` (exclusive for the line's sampling).
@@ -226,9 +277,11 @@ class SerialEndpoint:
             self._armed_at = None
             if self.closed:
                 return
-            now = self.clock.now_ns()
+            now = self._tick_ns = self.clock.now_ns()
             self._service_at(now + 1)
             self._arm()
+            if isinstance(self.clock, VirtualClock):
+                self._tick_seq = self.clock.issued_seq()
 
     def _arm(self, arrivals: bool = False, ends: bool = False) -> None:
         """Keep one callback armed at the earliest deadline (``arrivals``: the host's arrivals
@@ -246,9 +299,9 @@ class SerialEndpoint:
             at = model_at
         else:
             at = line_at if model_at is None or line_at <= model_at else model_at
-            if lazy and at == line_at and self.line.arrival_at(at - 2):
-                at -= 1  # the wake-up at that arrival (stop + 1) polls to stop + 2: it decides this
-        as_of = self.line.skipped_between_ns(self.clock.now_ns(), at) if self._virtual and self.line.fast else None
+            if at == line_at and self._left_out_at(at - 1, lazy):
+                at -= 1  # the bit-level line's wake-up there (an arrival, a frame's end) polls to `at`: it decides this
+        as_of = max(self._skipped_wakeups(self.clock.now_ns(), at), default=None) if self._virtual else None
         if self._armed_at is not None and self._armed_at <= at:
             later = self._armed_at == at and as_of is not None and (self._as_of is None or as_of > self._as_of)
             if not later:  # else the exact path would have armed it again at a wake-up skipped here
@@ -262,9 +315,17 @@ class SerialEndpoint:
             self._handle = self.clock.call_at(at, self._tick, as_of)  # type: ignore[call-arg]
 
     def service(self) -> None:
-        """Bring everything up to the clock's present (transports call this before reading)."""
+        """Bring everything up to the clock's present (transports call this before reading).
+
+        It polls to now + 1, past a frame end or an arrival due then; the bit-level line's
+        port has its wake-up armed there all the same (nothing else can come first), which
+        wakes, polls to now + 2 and stands as a wake-up for `run_until_idle` and
+        `advance_until`: kept as ``_stale_ns`` (tests/test_speed_review_frame_ends.py)."""
         with self.lock:
-            self._service_at(self.clock.now_ns() + 1)
+            now = self.clock.now_ns()
+            if self._virtual and self.line.fast and self.line.wakeups_between_ns(now, now + 2):
+                self._stale_ns = now + 1
+            self._service_at(now + 1)
             self._arm()
 
     def close(self) -> None:
