@@ -6,12 +6,13 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import pytest
 
 from emulators.clock import RealClock
-from emulators.ports.pty_bridge import PtyBridge
+from emulators.ports.pty_bridge import FINE_SLACK_NS, PtyBridge
 from emulators.rig import build_rig
 from emulators.trace import Trace
 from protocol.trace import read_trace
@@ -61,6 +62,22 @@ def test_pyserial_process_reads_a_range_at_9600_8n2_and_again_after_reopen(bridg
     assert near(client(b.path))
     assert near(client(b.path))  # the host closed and reopened the port
     assert not [e for e in trace.events if e["kind"] == "violation"]
+
+
+def _timer_slack_ns(native_id: int) -> int:
+    with open(f"/proc/{native_id}/timerslack_ns") as f:
+        return int(f.read())
+
+
+def test_the_clock_thread_that_paces_replies_gets_a_1ns_timer_slack_and_no_other_thread_does(bridge):
+    # emulators/ports/pty_bridge.py fine_timer_slack: the pacing's wake-ups are the clock thread's
+    b, _trace = bridge
+    before = _timer_slack_ns(threading.get_native_id())
+    assert near(client(b.path))
+    clock_thread = b.endpoint.clock._thread
+    assert clock_thread is not None and clock_thread.native_id is not None
+    assert _timer_slack_ns(clock_thread.native_id) == FINE_SLACK_NS
+    assert _timer_slack_ns(threading.get_native_id()) == before != FINE_SLACK_NS
 
 
 def test_19200_gets_no_valid_range_and_the_trace_says_why(bridge):

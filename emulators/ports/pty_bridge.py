@@ -30,10 +30,15 @@ Decisions:
   `stamped_write`: the bytes go on the line at that time, not when this thread reads them.
   Bytes the program wrote around the shim (stdio's internal writes, a program without the shim)
   still come through the master and are stamped when read (docs/serial.md).
+- Reply pacing (`_to_host`, `_drain`): each byte at its own scheduled time, anchored to the
+  schedule, slept to `SPIN_NS` before it and spun the rest on the clock thread, whose timer
+  slack the bridge sets to 1 ns the first time it paces a byte (`fine_timer_slack`: the
+  default 50 us slack made every wake-up for a byte ~50 us later). No spin outside a reply.
 """
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import fcntl
 import os
@@ -60,6 +65,23 @@ SPIN_NS = 150_000  # reply pacing: the last stretch before a byte's time is spun
 # clock thread's wake-up for it (late by tens of microseconds when idle) is absorbed and
 # every byte, the first of a reply too, is spun to its time: gaps of exactly one frame
 PACE_LEAD_NS = 300_000
+PR_SET_TIMERSLACK = 29  # Linux prctl: how late the kernel may fire this thread's timers (default 50 us)
+FINE_SLACK_NS = 1  # 0 would mean "back to the default"
+
+
+def fine_timer_slack() -> bool:
+    """Let the kernel fire the calling thread's timed waits on time rather than up to 50 us late
+    (the default timer slack groups wake-ups to save power; it costs nothing else). The pacing's
+    wake-ups are the clock thread's: its wake-up for a reply byte was ~80 us late (p50, ~90-110
+    us p95) and is ~30 us (p95 ~50-60 us) with a 1 ns slack (2026-12-15, load 3-6), so more of
+    the `SPIN_NS` before each byte is left to absorb a late wake-up. False where the call is not
+    available (then the default slack is kept)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(FINE_SLACK_NS), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
 
 _SPEEDS = {
     getattr(termios, f"B{b}"): b
@@ -168,6 +190,7 @@ class PtyBridge:
         self._dropping = 0  # bytes lost in the current run of a full buffer
         self._last_attrs: list[Any] | None = None
         self._pending: list[tuple[int, int]] = []  # (when it goes into the pty, byte)
+        self._slack_thread: int | None = None  # the thread whose timer slack `fine_timer_slack` set
         self._last_target = -(1 << 62)
         self._drain_handle: Handle | None = None
         self.lost_bytes = 0
@@ -350,6 +373,9 @@ class PtyBridge:
         after the previous byte's scheduled time. Writes are anchored to the schedule, not to when the previous
         write actually happened, so one late wake-up does not push every later byte late.
         """
+        if self._slack_thread != threading.get_ident():  # the clock's thread: its wake-ups pace the bytes
+            self._slack_thread = threading.get_ident()
+            fine_timer_slack()
         step = self.endpoint.device_line.byte_ns
         for b in data:
             target = max(int(t_ns) + PACE_LEAD_NS, self._last_target + step)
