@@ -24,7 +24,12 @@ schedule as the bridge does (so the writer-side spacing is alike and the rows co
 paths through the kernel: the bridge's one pty against socat's two ptys and its relay).
 
 Every row prints the gaps' p50/p95/p99, the share within +-5 % and +-10 % of one frame, the
-writer-side spacing and the wake-up; then, per client, the ratio bridge/socat.
+writer-side spacing and, per reply byte, the time from the write into the pty to the client
+seeing it (the blocking client's wake-up; the spinning client's: the kernel's delivery). The
+bridge's rows add its writes against their scheduled times and the spin left at each of its
+wake-ups (the byte's arrival at the host's UART, `PACE_LEAD_NS` before the byte's time; the
+pacing's own, `SPIN_NS` before): what the bridge's pacing itself does. Then, per client, the
+ratio bridge/socat.
 """
 
 import json
