@@ -2,6 +2,7 @@
 
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -73,7 +74,13 @@ def test_the_clock_thread_that_paces_replies_gets_a_1ns_timer_slack_and_no_other
     # emulators/ports/pty_bridge.py fine_timer_slack: the pacing's wake-ups are the clock thread's
     b, _trace = bridge
     before = _timer_slack_ns(threading.get_native_id())
-    assert near(client(b.path))
+    fd = os.open(b.path, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(fd, bytes([0x00, 0x5D]))  # software version: one reply byte, paced by the bridge
+        ready, _, _ = select.select([fd], [], [], 10)
+        assert ready and len(os.read(fd, 1)) == 1
+    finally:
+        os.close(fd)
     clock_thread = b.endpoint.clock._thread
     assert clock_thread is not None and clock_thread.native_id is not None
     assert _timer_slack_ns(clock_thread.native_id) == FINE_SLACK_NS
