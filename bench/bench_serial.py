@@ -12,16 +12,20 @@ against socat in the same run:
   the bridge's pacing.
 - spinning: the fd non-blocking and read in a loop, each byte stamped the moment a read first
   returns it. That is what the pty delivers (the writer's timing plus the kernel's pty flip
-  buffer / line discipline work), without a wake-up. It sleeps 55 ms after the command (no reply
+  buffer / line discipline work), without a wake-up. It sleeps 60 ms after the command (no reply
   can come before the 65 ms ranging, SRF02-TIMING) and spins from there; a reply already there
   when it starts spinning is counted as early and left out. On this 2-core machine the spinning
   client holds one core and the bridge's clock thread spins the last part before each byte
-  (emulators/ports/pty_bridge.py) on the other, so other jobs running skew this row most.
+  (emulators/ports/pty_bridge.py) on the other, so other jobs running skew this row most: with
+  both cores taken, the kernel's pty work (a kworker) and the bridge's clock thread wait for one.
 
 With socat the "device" is this script: it waits for the command, sleeps the same 65 ms
 window and writes the two bytes one frame apart, spinning to each byte's time, anchored to the
 schedule as the bridge does (so the writer-side spacing is alike and the rows compare the two
 paths through the kernel: the bridge's one pty against socat's two ptys and its relay).
+One more socat row has the device reply 2 ms after the command instead of 65: the blocking
+client's first byte then comes after a short sleep, not a long one, which shows how much of the
+first byte's later wake-up (and so of the gaps' shortfall) is the host's own long sleep.
 
 Every row prints the gaps' p50/p95/p99, the share within +-5 % and +-10 % of one frame, the
 writer-side spacing and, per reply byte, the time from the write into the pty to the client
@@ -60,7 +64,7 @@ HOST = textwrap.dedent("""
     out = {"lat": [], "gaps": [], "reads": [], "early": 0, "together": 0}
 
     def spin_read(t0):
-        time.sleep(0.055)  # no reply before the 65 ms ranging
+        time.sleep(0.060)  # no reply before the 65 ms ranging
         got, first = [], True
         while len(got) < 2 and time.monotonic_ns() - t0 < 500_000_000:
             try:
@@ -184,8 +188,8 @@ def bridge_run() -> tuple[dict[str, tuple[dict, list[int]]], dict[str, dict[str,
         clock.close()
 
 
-def socat_device(fd: int, written: list[int], stop: threading.Event) -> None:
-    """The baseline's device: the command, 65 ms, two bytes one frame apart (spun, anchored)."""
+def socat_device(fd: int, written: list[int], stop: threading.Event, reply_after_ns: int) -> None:
+    """The baseline's device: the command, 65 ms (the ranging), two bytes one frame apart (spun, anchored)."""
     frame_ns = round(FRAME_MS * 1e6)
     while not stop.is_set():
         got = b""
@@ -197,7 +201,7 @@ def socat_device(fd: int, written: list[int], stop: threading.Event) -> None:
             if not chunk:
                 return
             got += chunk
-        t = time.monotonic_ns() + 65_000_000
+        t = time.monotonic_ns() + reply_after_ns
         for byte in (0x00, 0x64):
             while time.monotonic_ns() < t - 150_000:
                 time.sleep(0.0001)
@@ -208,7 +212,7 @@ def socat_device(fd: int, written: list[int], stop: threading.Event) -> None:
             t += frame_ns
 
 
-def socat_run() -> dict[str, tuple[dict, list[int]]]:
+def socat_run(clients: tuple[str, ...] = CLIENTS, reply_after_ms: int = 65) -> dict[str, tuple[dict, list[int]]]:
     tmp = tempfile.mkdtemp()
     a, b = os.path.join(tmp, "dev"), os.path.join(tmp, "host")
     proc = subprocess.Popen(
@@ -222,11 +226,11 @@ def socat_run() -> dict[str, tuple[dict, list[int]]]:
         fd = os.open(a, os.O_RDWR | os.O_NOCTTY)
         written: list[int] = []
         stop = threading.Event()
-        th = threading.Thread(target=socat_device, args=(fd, written, stop), daemon=True)
+        th = threading.Thread(target=socat_device, args=(fd, written, stop, reply_after_ms * 1_000_000), daemon=True)
         th.start()
         runs = {}
         try:
-            for client in CLIENTS:
+            for client in clients:
                 written.clear()
                 r = host(b, client)
                 runs[client] = (r, list(written))
@@ -296,6 +300,10 @@ def main() -> int:
         print("socat not installed (apt-get install socat): no baseline")
         return 0
     base = {c: report(f"baseline: socat pty pair, {c} client", *v) for c, v in socat_run().items()}
+    # the same with a reply 2 ms after the command: how much of the first byte's late wake-up is
+    # the host having slept through the 65 ms ranging (not comparable to the SRF02's latency)
+    short = socat_run(("blocking",), reply_after_ms=2)["blocking"]
+    report("baseline: socat pty pair, blocking client, the device replying 2 ms after the command", *short)
     for c in CLIENTS:
         br, so = bridge[c], base[c]
         print(
