@@ -82,11 +82,9 @@ HOST = textwrap.dedent("""
 
     for _ in range(int(sys.argv[2])):
         p.reset_input_buffer()
-        os.set_blocking(fd, True)
         p.write(bytes([0x00, 0x54])); p.flush()
         t0 = time.monotonic_ns()  # the write has left the host's buffer
-        if spin:
-            os.set_blocking(fd, False)
+        if spin:  # pyserial opened the fd O_NONBLOCK: a read never sleeps
             got = spin_read(t0)
             if got is None:
                 out["early"] += 1
