@@ -18,6 +18,9 @@ against socat in the same run:
   client holds one core and the bridge's clock thread spins the last part before each byte
   (emulators/ports/pty_bridge.py) on the other, so other jobs running skew this row most: with
   both cores taken, the kernel's pty work (a kworker) and the bridge's clock thread wait for one.
+  So between reads it calls sched_yield (no sleep: on an idle core it returns at once), which
+  gives its core to them: at load 6.4-6.9, 31-56 % within +-5 % against 18-29 % for a spin
+  without it, in the same runs (both bytes in one read: 13-25 against 38-50 of 100).
 
 With socat the "device" is this script: it waits for the command, sleeps the same 65 ms
 window and writes the two bytes one frame apart, spinning to each byte's time, anchored to the
@@ -74,6 +77,7 @@ HOST = textwrap.dedent("""
             t = time.monotonic_ns()
             if not chunk:
                 first = False
+                os.sched_yield()  # never sleeps: gives the core to whatever else is runnable
                 continue
             if first:
                 return None  # already there when the spin began: its time is unknown
