@@ -136,6 +136,30 @@ def sample_segments(seg: np.ndarray, step_cm: float) -> tuple[np.ndarray, np.nda
     return np.concatenate(xs), np.concatenate(ys)
 
 
+def visible_wall_samples(
+    seg: np.ndarray, step_cm: float, origins: Sequence[tuple[float, float]], max_cm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The truth walls sampled every ``step_cm`` (`sample_segments`) and which samples are
+    visible from some origin (`visible_any`), as read-only arrays ``(x, y, seen)``. They depend
+    on the truth alone, so they are computed once: the accuracy of both maps (the run's and the
+    true poses') and the quality's completeness read the same samples (issue 14)."""
+    seg = np.ascontiguousarray(seg, dtype=float).reshape(-1, 4)
+    key = tuple((float(x), float(y)) for x, y in origins)
+    return _visible_wall_samples(seg.tobytes(), float(step_cm), key, float(max_cm))
+
+
+@functools.lru_cache(maxsize=4)
+def _visible_wall_samples(
+    seg_bytes: bytes, step_cm: float, origins: tuple, max_cm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
+    sx, sy = sample_segments(seg, step_cm)
+    seen = visible_any(origins, sx, sy, seg, max_cm) if sx.size else np.zeros(0, dtype=bool)
+    for a in (sx, sy, seen):
+        a.flags.writeable = False
+    return sx, sy, seen
+
+
 def _near_occupied(canvas: Canvas, occupied: np.ndarray, px, py, tol_cm: float) -> np.ndarray:
     """For each point, whether an occupied cell centre lies within tol_cm."""
     c = canvas.cell_cm
@@ -182,14 +206,12 @@ def accuracy(
     ox_, oy_ = canvas.centre_xy(orow, ocol)
     d_occ = distance_to_segments(ox_, oy_, seg, cap_cm=tol_cm)
     precision = float(np.mean(d_occ <= tol_cm)) if orow.size else 0.0
-    sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
+    sx, sy, seen = visible_wall_samples(seg, canvas.cell_cm / 2.0, origins, max_range_cm)
     if sx.size:
-        seen = visible_any(origins, sx, sy, seg, max_range_cm)
         hit = _near_occupied(canvas, occupied, sx, sy, tol_cm)
         recall = float(hit[seen].mean()) if seen.any() else 0.0
         recall_all = float(hit.mean())
     else:
-        seen = np.zeros(0, dtype=bool)
         recall = recall_all = 0.0
 
     # free space

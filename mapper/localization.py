@@ -29,6 +29,7 @@ canvas is set by the starting point. So:
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -94,6 +95,19 @@ def _check_bearing(b: float) -> None:
         raise LocalizationError(f"bearing_deg must be a finite number, got {b!r}")
 
 
+def poll_array(polls) -> np.ndarray:
+    """Mouse polls (t_ns, dx, dy) as an (n, 3) float array, the values ``np.asarray(polls,
+    dtype=float)`` holds (each number converted on its own, as there), built in one pass over
+    the numbers rather than through numpy's nested-sequence discovery (issue 14: a tour has
+    36 k polls); an array is used as it is."""
+    if isinstance(polls, np.ndarray):
+        return np.asarray(polls, dtype=float).reshape(-1, 3)
+    flat = np.fromiter(itertools.chain.from_iterable(polls), dtype=float)
+    if flat.size != 3 * len(polls):  # not (t, dx, dy) triples: numpy's own verdict (and error)
+        return np.asarray(polls, dtype=float).reshape(-1, 3)
+    return flat.reshape(-1, 3)
+
+
 def integrate_polls(pose: Pose, d_robot_x, d_robot_y, thetas_deg, mount: MouseMount) -> Pose:
     """Dead-reckon through polls: ``thetas_deg`` has one heading more than there are polls
     (the heading before the first poll, then after each); returns the pose after the last,
@@ -134,12 +148,13 @@ class DeadReckoning:
     def move(
         self,
         t_start_ns: int,
-        polls: Sequence[tuple[int, int, int]],
+        polls: Sequence[tuple[int, int, int]] | np.ndarray,
         compass: Sequence[tuple[int, float]],
         stop_bearing_deg: float,
         squals: Sequence[int] | None = None,
     ) -> Pose:
-        """Integrate one move: ``polls`` (t_ns, dx, dy) counts read during it, ``compass``
+        """Integrate one move: ``polls`` (t_ns, dx, dy) counts read during it (or their
+        `poll_array`), ``compass``
         (t_ns, bearing) samples read during it, then the bearing read at the new stop.
         ``squals`` (each poll's SQUAL) is not used: the paper's dead reckoning trusts every
         count (mapper/localization_corrected.py distrusts low ones)."""
@@ -152,8 +167,8 @@ class DeadReckoning:
             knots_t.append(max(float(t - self.compass_lag_ns), knots_t[-1]))
             knots_th.append(self.heading.update(b))
         theta_stop = self.heading.update(stop_bearing_deg)
-        if polls:
-            arr = np.asarray(polls, dtype=float).reshape(-1, 3)
+        if len(polls):
+            arr = poll_array(polls)
             t = arr[:, 0]
             if np.any(np.diff(t) < 0):
                 raise LocalizationError("polls: times must not go backwards")

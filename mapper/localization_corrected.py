@@ -42,6 +42,7 @@ from mapper.localization import (
     LocalizationError,
     MouseMount,
     integrate_polls,
+    poll_array,
     wrap180,
 )
 from mapper.mapping import Pose
@@ -108,7 +109,7 @@ class CorrectedReckoning(DeadReckoning):
     def move(
         self,
         t_start_ns: int,
-        polls: Sequence[tuple[int, int, int]],
+        polls: Sequence[tuple[int, int, int]] | np.ndarray,
         compass: Sequence[tuple[int, float]],
         stop_bearing_deg: float,
         squals: Sequence[int] | None = None,
@@ -117,10 +118,11 @@ class CorrectedReckoning(DeadReckoning):
         self._moves += 1
         if self.heading is None:
             raise LocalizationError("start(bearing) must come before move()")
-        if not polls or abs(self.mount.x_cm) < cfg.min_lever_cm:
+        if not len(polls) or abs(self.mount.x_cm) < cfg.min_lever_cm:
             return super().move(t_start_ns, self._filled(polls, squals), compass, stop_bearing_deg)
         filled_before = self.filled_polls
-        arr = np.asarray(self._filled(polls, squals), dtype=float).reshape(-1, 3)
+        raw = poll_array(polls)  # converted once: the filled counts and the raw totals read it
+        arr = self._filled(raw, squals)
         dxr, dyr = self.mount.counts_to_robot_cm(arr[:, 1], arr[:, 2])
         # the turn the offset mouse saw: sideways counts over the lever arm (the centre never moves sideways)
         dth = np.degrees(np.asarray(dyr) / self.mount.x_cm)
@@ -144,19 +146,20 @@ class CorrectedReckoning(DeadReckoning):
         thetas = np.concatenate(([theta0], theta0 + np.cumsum(dth) + frac * (theta_end - mouse_end)))
         self.heading.theta_deg = theta_end
         self.heading._last_bearing = float(stop_bearing_deg)
-        raw = np.asarray(polls, dtype=float).reshape(-1, 3)
         self.total_counts[0] += int(raw[:, 1].sum())
         self.total_counts[1] += int(raw[:, 2].sum())
         self.pose = integrate_polls(self.pose, dxr, dyr, thetas, self.mount)
         return self.pose
 
     def _filled(self, polls, squals):
-        if squals is None or not polls:
+        """``polls`` with their low-SQUAL counts filled (`fill_low_squal`), as a `poll_array`
+        (the times as they were; polls as given when there are no SQUALs or no polls)."""
+        if squals is None or not len(polls):
             return polls
-        arr = np.asarray(polls, dtype=float).reshape(-1, 3)
+        arr = poll_array(polls)
         counts, n = fill_low_squal(arr[:, 1:], squals, self.config.fill_polls)
         self.filled_polls += n
-        return [(int(t), float(dx), float(dy)) for t, (dx, dy) in zip(arr[:, 0], counts)]
+        return np.column_stack((arr[:, 0], counts))
 
 
 def make_localizer(name: str, mount: MouseMount) -> DeadReckoning:

@@ -33,16 +33,17 @@ outer rectangle, inside free) beat the real map. Here (docs/mapper.md, "Map qual
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from mapper.evaluation import distance_to_segments, sample_segments
+from mapper.evaluation import distance_to_segments, sample_segments, visible_wall_samples
 from mapper.mapping import Canvas, rotate
-from mapper.visibility import disc_map, visible_any, visible_cells
+from mapper.visibility import disc_map, visible_cells
 
 CAP_CM = 100.0  # distances are capped here for the mean and p90 (no skeleton at all: every distance is the cap)
 NEAR_CM = (5.0, 10.0)  # the fractions reported, and averaged into accuracy and completeness
@@ -138,6 +139,8 @@ class QualityTruth:
     near: np.ndarray  # bool, window: within TOL_CM of a wall (wall cells included)
     sample_x: np.ndarray  # truth wall samples in the region (every half cell)
     sample_y: np.ndarray
+    # the scores of the baselines that depend on this truth alone (`baselines`), made once
+    truth_only: dict[str, dict[str, Any]] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(
@@ -155,8 +158,7 @@ class QualityTruth:
         d = distance_to_segments(gx, gy, seg, cap_cm=max(TOL_CM, canvas.cell_cm * math.sqrt(0.5))).reshape(gx.shape)
         # every cell in range of a stop lies inside the window (it covers each stop's reach)
         region = visible_cells(canvas, origins, seg, max_range_cm)[win].copy()
-        sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
-        seen = visible_any(origins, sx, sy, seg, max_range_cm) if sx.size else np.zeros(0, dtype=bool)
+        sx, sy, seen = visible_wall_samples(seg, canvas.cell_cm / 2.0, origins, max_range_cm)
         return cls(
             canvas,
             seg,
@@ -296,19 +298,28 @@ def shoebox_map(canvas: Canvas, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return occupied, free
 
 
+TRUTH_ONLY = ("empty", "all_free", "shoebox")  # baselines that depend on the truth alone, not on stops_xy
+
+
 def baselines(qt: QualityTruth, stops_xy: Sequence[tuple[float, float]]) -> dict[str, dict[str, Any]]:
     """The same score for trivial maps: sensorless ``empty`` (all unknown), ``all_free``,
     ``stop_discs`` (free within DISC_CM of each stop: the robot's positions and nothing the
-    sonar saw) and ``shoebox`` (handed the truth's outer walls, inside free; a reference)."""
+    sonar saw) and ``shoebox`` (handed the truth's outer walls, inside free; a reference).
+    The ``TRUTH_ONLY`` ones are scored once per truth (kept in ``qt.truth_only``; a run's two
+    blocks get copies): only ``stop_discs`` depends on the poses (issue 14)."""
     canvas = qt.canvas
+    if not qt.truth_only:
+        none = np.zeros(canvas.shape, dtype=bool)
+        fixed = {
+            "empty": (none, none),
+            "all_free": (none, np.ones(canvas.shape, dtype=bool)),
+            "shoebox": shoebox_map(canvas, qt.seg),
+        }
+        qt.truth_only.update({name: quality(qt, occ, free) for name, (occ, free) in fixed.items()})
     none = np.zeros(canvas.shape, dtype=bool)
-    maps = {
-        "empty": (none, none),
-        "all_free": (none, np.ones(canvas.shape, dtype=bool)),
-        "stop_discs": (none, disc_map(canvas, stops_xy, DISC_CM)),
-        "shoebox": shoebox_map(canvas, qt.seg),
-    }
-    return {name: quality(qt, occ, free) for name, (occ, free) in maps.items()}
+    discs = quality(qt, none, disc_map(canvas, stops_xy, DISC_CM))
+    kept = {name: copy.deepcopy(qt.truth_only[name]) for name in TRUTH_ONLY}
+    return {"empty": kept["empty"], "all_free": kept["all_free"], "stop_discs": discs, "shoebox": kept["shoebox"]}
 
 
 def quality_block(

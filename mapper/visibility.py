@@ -72,25 +72,37 @@ def _wall_order(ox: float, oy: float, seg: np.ndarray) -> np.ndarray:
 
 def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
     """For each point, whether no segment crosses its sight line from (ox, oy) (range not
-    checked): the module docstring's test, one segment at a time, hidden points dropped."""
+    checked): the module docstring's test, one segment at a time, hidden points dropped.
+    Each visit's arrays are written into buffers made once (``out=``: a visit over 45 k
+    points no longer allocates a dozen fresh arrays); the operations are the docstring's."""
     n = px.size
     clear = np.ones(n, dtype=bool)
     if n == 0 or seg.size == 0:
         return clear
     dx, dy = px - ox, py - oy
     open_ = np.arange(n)
+    walls = seg.tolist()  # the segments' coordinates as Python floats, as float(v) gives them
+    den_b, t_b, u_b, w_b = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    hit_b, ok_b = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for s in _wall_order(ox, oy, seg):
-            ax, ay, bx, by = (float(v) for v in seg[s])
+            ax, ay, bx, by = walls[s]
             ex, ey = bx - ax, by - ay
-            den = dx * ey - dy * ex
-            t = ((ax - ox) * ey - (ay - oy) * ex) / den
-            u = ((ax - ox) * dy - (ay - oy) * dx) / den
-            hit = (np.abs(den) > DEN_MIN) & (t > T_MIN) & (t < T_MAX) & (u >= 0.0) & (u <= 1.0)
+            k = open_.size
+            den, t, u, w, hit, ok = den_b[:k], t_b[:k], u_b[:k], w_b[:k], hit_b[:k], ok_b[:k]
+            np.subtract(np.multiply(dx, ey, out=den), np.multiply(dy, ex, out=w), out=den)  # den
+            np.divide((ax - ox) * ey - (ay - oy) * ex, den, out=t)  # t
+            np.subtract(np.multiply(ax - ox, dy, out=u), np.multiply(ay - oy, dx, out=w), out=u)
+            np.divide(u, den, out=u)  # u
+            np.greater(np.abs(den, out=w), DEN_MIN, out=hit)
+            hit &= np.greater(t, T_MIN, out=ok)
+            hit &= np.less(t, T_MAX, out=ok)
+            hit &= np.greater_equal(u, 0.0, out=ok)
+            hit &= np.less_equal(u, 1.0, out=ok)
             if not hit.any():
                 continue
             clear[open_[hit]] = False
-            keep = ~hit
+            keep = np.logical_not(hit, out=ok)
             open_, dx, dy = open_[keep], dx[keep], dy[keep]
             if open_.size == 0:
                 break
