@@ -124,6 +124,51 @@ def distance_to_segments(px, py, seg: np.ndarray, chunk: int = 4096, cap_cm: flo
     return out
 
 
+def near_walls(canvas: Canvas, seg: np.ndarray, within_cm: float, cap_cm: float | None = None) -> np.ndarray:
+    """The canvas cells (a read-only bool array) whose centre lies within ``within_cm`` of a
+    segment: ``distance_to_segments(centre, seg, cap_cm=cap) <= within_cm`` for every cell,
+    with ``cap`` = ``cap_cm`` (default ``within_cm``; at least ``within_cm``), the same verdict.
+
+    Why: the accuracy asks it of the occupied and known cells of both maps and of the visible
+    cells, the quality of its scoring window (issue 14). Computed once per truth and cap over
+    the window of the cells that can lie within the cap of a wall (the segments' box widened
+    by it, padded by a cell): every distance there is `distance_to_segments`' own float up to
+    the cap (the nearest segment is always among those it compares), and a cell outside lies
+    farther than the cap from every segment."""
+    cap = float(within_cm if cap_cm is None else cap_cm)
+    if not cap >= within_cm:
+        raise ValueError(f"cap_cm must be >= within_cm ({within_cm}), got {cap_cm}")
+    seg = np.ascontiguousarray(seg, dtype=float).reshape(-1, 4)
+    return _near_walls(canvas, seg.tobytes(), float(within_cm), cap)
+
+
+@functools.lru_cache(maxsize=8)
+def _near_walls(canvas: Canvas, seg_bytes: bytes, within_cm: float, cap_cm: float) -> np.ndarray:
+    out = np.zeros(canvas.shape, dtype=bool)
+    win, d = _wall_distances(canvas, seg_bytes, cap_cm)
+    if win is not None:
+        out[win] = d <= within_cm
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _wall_distances(canvas: Canvas, seg_bytes: bytes, cap_cm: float) -> tuple[tuple[slice, slice] | None, np.ndarray]:
+    """`near_walls`' window and its cells' `distance_to_segments` (capped at ``cap_cm``)."""
+    seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
+    if seg.size == 0:
+        return None, np.zeros((0, 0))
+    if np.isfinite(seg).all():
+        xs, ys = np.concatenate([seg[:, 0], seg[:, 2]]), np.concatenate([seg[:, 1], seg[:, 3]])
+        win = canvas.window(xs.min() - cap_cm, xs.max() + cap_cm, ys.min() - cap_cm, ys.max() + cap_cm)
+    else:  # no box to trust: every cell
+        win = (slice(0, canvas.n), slice(0, canvas.n))
+    if win is None:
+        return None, np.zeros((0, 0))
+    gx, gy = np.broadcast_arrays(*canvas.grid_xy(*win))
+    return win, distance_to_segments(gx, gy, seg, cap_cm=cap_cm).reshape(gx.shape)
+
+
 def sample_segments(seg: np.ndarray, step_cm: float) -> tuple[np.ndarray, np.ndarray]:
     xs, ys = [], []
     for x0, y0, x1, y1 in seg:
@@ -203,9 +248,8 @@ def accuracy(
 
     # walls
     orow, ocol = np.nonzero(occupied)
-    ox_, oy_ = canvas.centre_xy(orow, ocol)
-    d_occ = distance_to_segments(ox_, oy_, seg, cap_cm=tol_cm)
-    precision = float(np.mean(d_occ <= tol_cm)) if orow.size else 0.0
+    near = near_walls(canvas, seg, tol_cm)
+    precision = float(np.mean(near[orow, ocol])) if orow.size else 0.0
     sx, sy, seen = visible_wall_samples(seg, canvas.cell_cm / 2.0, origins, max_range_cm)
     if sx.size:
         hit = _near_occupied(canvas, occupied, sx, sy, tol_cm)
@@ -217,9 +261,8 @@ def accuracy(
     # free space
     known = free | occupied
     krow, kcol = np.nonzero(known)
-    kx, ky = canvas.centre_xy(krow, kcol)
-    band = distance_to_segments(kx, ky, seg, cap_cm=tol_cm) <= tol_cm
-    kr, kc, kx, ky = krow[~band], kcol[~band], kx[~band], ky[~band]
+    band = near[krow, kcol]
+    kr, kc = krow[~band], kcol[~band]
     truth_free = visible_cells(canvas, origins, seg, max_range_cm)[kr, kc]
     map_free = free[kr, kc]
     inter = int(np.sum(map_free & truth_free))
@@ -278,8 +321,7 @@ def _coverage_total(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: fl
     Depends on the truth alone, so it is cached: a run scores two maps against one truth."""
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
     r, c = np.nonzero(visible_cells(canvas, origins, seg, max_cm))
-    x, y = canvas.centre_xy(r, c)
-    return int(np.count_nonzero(distance_to_segments(x, y, seg, cap_cm=tol_cm) > tol_cm))
+    return int(np.count_nonzero(~near_walls(canvas, seg, tol_cm)[r, c]))
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from mapper.evaluation import distance_to_segments, sample_segments, visible_wall_samples
+from mapper.evaluation import distance_to_segments, near_walls, sample_segments, visible_wall_samples
 from mapper.mapping import Canvas, rotate
 from mapper.visibility import disc_map, visible_cells
 
@@ -153,9 +153,7 @@ class QualityTruth:
         win = canvas.window(min(xs) - reach, max(xs) + reach, min(ys) - reach, max(ys) + reach)
         if win is None:
             win = (slice(0, canvas.n), slice(0, canvas.n))
-        x, y = canvas.grid_xy(*win)
-        gx, gy = np.broadcast_arrays(x, y)
-        d = distance_to_segments(gx, gy, seg, cap_cm=max(TOL_CM, canvas.cell_cm * math.sqrt(0.5))).reshape(gx.shape)
+        on_wall, cap = canvas.cell_cm * math.sqrt(0.5), max(TOL_CM, canvas.cell_cm * math.sqrt(0.5))
         # every cell in range of a stop lies inside the window (it covers each stop's reach)
         region = visible_cells(canvas, origins, seg, max_range_cm)[win].copy()
         sx, sy, seen = visible_wall_samples(seg, canvas.cell_cm / 2.0, origins, max_range_cm)
@@ -164,8 +162,8 @@ class QualityTruth:
             seg,
             win,
             region,
-            d <= canvas.cell_cm * math.sqrt(0.5),
-            d <= max(TOL_CM, canvas.cell_cm * math.sqrt(0.5)),
+            near_walls(canvas, seg, on_wall, cap)[win].copy(),
+            near_walls(canvas, seg, cap)[win].copy(),
             sx[seen],
             sy[seen],
         )
