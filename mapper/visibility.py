@@ -40,16 +40,40 @@ from mapper.mapping import Canvas
 T_MIN = 1e-9  # the crossing must lie past the origin ...
 T_MAX = 1.0 - 1e-6  # ... and before the point (a point on a wall sees past its own wall)
 DEN_MIN = 1e-9  # sight line and wall (nearly) parallel: no crossing
+SLACK = 1e-9  # `within`'s relative band around the circle where hypot decides
+BATCH = 1 << 14  # (point, segment) pairs left that `unblocked` evaluates at once
+
+
+def within(dx, dy, radius_cm: float) -> np.ndarray:
+    """``np.hypot(dx, dy) <= radius_cm`` (arrays broadcast), with hypot asked only near the
+    circle: a squared length below ``radius**2 * (1 - SLACK)`` is inside, above ``radius**2 *
+    (1 + SLACK)`` outside, whatever hypot and the square's rounding (each off by a few 1e-16
+    relative) would say; the rest, and NaN, go through hypot itself. Radii outside
+    [1e-100, 1e100] (where squares can underflow or overflow to a wrong side) take hypot
+    everywhere. Why: hypot was a third of the line-of-sight raster (issue 14)."""
+    r = float(radius_cm)
+    if not 1e-100 <= r <= 1e100:
+        return np.hypot(dx, dy) <= r
+    dx, dy = np.asarray(dx, dtype=float), np.asarray(dy, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        sq = dx * dx + dy * dy  # overflow: inf, outside (hypot >= |dx| > 1e154 > radius)
+        inside = np.asarray(sq <= r * r * (1.0 - SLACK))  # an array even for scalars: written below
+        unsure = ~inside & ~(sq >= r * r * (1.0 + SLACK))
+    if unsure.any():
+        shape = inside.shape
+        inside[unsure] = np.hypot(np.broadcast_to(dx, shape)[unsure], np.broadcast_to(dy, shape)[unsure]) <= r
+    return inside
 
 
 def discs(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float):
     """Per centre: its window of the canvas, the window's cell-centre coordinates (x[1, w],
-    y[h, 1]) and which of its cells lie within ``radius_cm`` (``np.hypot(x - cx, y - cy)``)."""
+    y[h, 1]) and which of its cells lie within ``radius_cm`` (``np.hypot(x - cx, y - cy)``,
+    by `within`)."""
     for cx, cy in centres:
         win = canvas.window(cx - radius_cm, cx + radius_cm, cy - radius_cm, cy + radius_cm)
         if win is not None:
             x, y = canvas.grid_xy(*win)
-            yield (cx, cy), win, x, y, np.hypot(x - cx, y - cy) <= radius_cm
+            yield (cx, cy), win, x, y, within(x - cx, y - cy, radius_cm)
 
 
 def disc_map(canvas: Canvas, centres: Sequence[tuple[float, float]], radius_cm: float) -> np.ndarray:
@@ -72,23 +96,28 @@ def _wall_order(ox: float, oy: float, seg: np.ndarray) -> np.ndarray:
 
 def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> np.ndarray:
     """For each point, whether no segment crosses its sight line from (ox, oy) (range not
-    checked): the module docstring's test, one segment at a time, hidden points dropped.
-    Each visit's arrays are written into buffers made once (``out=``: a visit over 45 k
-    points no longer allocates a dozen fresh arrays); the operations are the docstring's."""
+    checked): the module docstring's test, one segment at a time, hidden points dropped; once
+    the open points times the segments left are at most ``BATCH`` pairs, those pairs at once
+    (`_crossed`: a visit's dozen numpy calls cost more than its few points). Each visit's
+    arrays are written into buffers made once (``out=``); the operations are the docstring's."""
     n = px.size
     clear = np.ones(n, dtype=bool)
     if n == 0 or seg.size == 0:
         return clear
     dx, dy = px - ox, py - oy
     open_ = np.arange(n)
+    order = _wall_order(ox, oy, seg)
     walls = seg.tolist()  # the segments' coordinates as Python floats, as float(v) gives them
     den_b, t_b, u_b, w_b = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     hit_b, ok_b = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for s in _wall_order(ox, oy, seg):
+        for i, s in enumerate(order):
+            k = open_.size
+            if k * (order.size - i) <= BATCH:
+                clear[open_[_crossed(ox, oy, dx, dy, seg[order[i:]])]] = False
+                break
             ax, ay, bx, by = walls[s]
             ex, ey = bx - ax, by - ay
-            k = open_.size
             den, t, u, w, hit, ok = den_b[:k], t_b[:k], u_b[:k], w_b[:k], hit_b[:k], ok_b[:k]
             np.subtract(np.multiply(dx, ey, out=den), np.multiply(dy, ex, out=w), out=den)  # den
             np.divide((ax - ox) * ey - (ay - oy) * ex, den, out=t)  # t
@@ -109,12 +138,25 @@ def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndar
     return clear
 
 
+def _crossed(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """For each sight line ``(dx, dy)`` from (ox, oy), whether one of the segments crosses it:
+    the module docstring's operations for every (point, segment) pair at once."""
+    ax, ay, bx, by = (seg[:, j][None, :] for j in range(4))
+    ex, ey = bx - ax, by - ay
+    dx, dy = dx[:, None], dy[:, None]
+    den = dx * ey - dy * ex
+    t = ((ax - ox) * ey - (ay - oy) * ex) / den
+    u = ((ax - ox) * dy - (ay - oy) * dx) / den
+    hit = (np.abs(den) > DEN_MIN) & (t > T_MIN) & (t < T_MAX) & (u >= 0.0) & (u <= 1.0)
+    return hit.any(axis=1)
+
+
 def visible_from(ox: float, oy: float, px, py, seg: np.ndarray, max_cm: float) -> np.ndarray:
     """Which points are within ``max_cm`` of (ox, oy) with no segment crossing the sight line
     before them (a point on a wall sees past its own wall)."""
     px = np.asarray(px, dtype=float).ravel()
     py = np.asarray(py, dtype=float).ravel()
-    vis = np.hypot(px - ox, py - oy) <= max_cm
+    vis = within(px - ox, py - oy, max_cm)
     idx = np.flatnonzero(vis)
     vis[idx] = unblocked(ox, oy, px[idx], py[idx], np.asarray(seg, dtype=float).reshape(-1, 4))
     return vis
@@ -151,8 +193,8 @@ def _visible_cells(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: flo
     out = np.zeros(canvas.shape, dtype=bool)
     for (ox, oy), win, x, y, in_range in discs(canvas, origins, max_cm):
         view = out[win]
-        r, c = np.nonzero(in_range & ~view)
-        if r.size:
-            view[r, c] = unblocked(ox, oy, x[0, c], y[r, 0], seg)
+        ask = in_range & ~view
+        if ask.any():  # the cells in row-major order, by mask (cheaper than nonzero and gathers)
+            view[ask] = unblocked(ox, oy, np.broadcast_to(x, ask.shape)[ask], np.broadcast_to(y, ask.shape)[ask], seg)
     out.flags.writeable = False
     return out
