@@ -69,7 +69,7 @@ def point_distance(px, py, qx, qy, chunk: int = 2048, cap_cm: float | None = Non
     out = np.full(px.shape, np.inf)
     if qx.size == 0:
         return out
-    step = chunk if cap_cm is None else min(chunk, 256)
+    step = chunk if cap_cm is None else min(chunk, 64)  # small chunks, tight boxes (64: fastest at 5 and 1 cm)
     for i in range(0, px.size, step):
         x, y = px[i : i + step], py[i : i + step]
         cx, cy = qx, qy

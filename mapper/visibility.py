@@ -41,6 +41,7 @@ T_MIN = 1e-9  # the crossing must lie past the origin ...
 T_MAX = 1.0 - 1e-6  # ... and before the point (a point on a wall sees past its own wall)
 DEN_MIN = 1e-9  # sight line and wall (nearly) parallel: no crossing
 SLACK = 1e-9  # `within`'s relative band around the circle where hypot decides
+CHUNK = 1 << 16  # points `unblocked` takes at a time
 BATCH = 1 << 14  # (point, segment) pairs left that `unblocked` evaluates at once
 
 
@@ -101,6 +102,8 @@ def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndar
     (`_crossed`: a visit's dozen numpy calls cost more than its few points). Each visit's
     arrays are written into buffers made once (``out=``); the operations are the docstring's."""
     n = px.size
+    if n > CHUNK:  # a block at a time, its arrays small enough to stay in cache
+        return np.concatenate([unblocked(ox, oy, px[i : i + CHUNK], py[i : i + CHUNK], seg) for i in range(0, n, CHUNK)])
     clear = np.ones(n, dtype=bool)
     if n == 0 or seg.size == 0:
         return clear
