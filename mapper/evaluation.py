@@ -50,7 +50,7 @@ import numpy as np
 
 from mapper.mapping import Canvas, MapBuilder, Pose, make_builder, rotate
 from mapper.render import Panel, View, map_image, render_figure
-from mapper.visibility import visible_any, visible_cells
+from mapper.visibility import visible_any, visible_cells, within
 
 if TYPE_CHECKING:
     from mapper.mission import Calibration, MissionResult
@@ -206,19 +206,17 @@ def _visible_wall_samples(
 
 
 def _near_occupied(canvas: Canvas, occupied: np.ndarray, px, py, tol_cm: float) -> np.ndarray:
-    """For each point, whether an occupied cell centre lies within tol_cm."""
+    """For each point, whether an occupied cell centre lies within tol_cm (``np.hypot`` of the
+    differences <= tol_cm, by `within`); the cells around each point read by `Canvas.read`."""
     c = canvas.cell_cm
     k = math.ceil(tol_cm / c) + 1
     offs = np.array([(di, dj) for di in range(-k, k + 1) for dj in range(-k, k + 1)])
     row, col = canvas.cell_of(px, py)
     rows = row[:, None] + offs[None, :, 0]
     cols = col[:, None] + offs[None, :, 1]
-    ok = canvas.inside(rows, cols)
     cx, cy = canvas.centre_xy(rows, cols)
-    close = np.hypot(cx - np.asarray(px)[:, None], cy - np.asarray(py)[:, None]) <= tol_cm
-    occ = np.zeros(rows.shape, dtype=bool)
-    occ[ok] = occupied[rows[ok], cols[ok]]
-    return (occ & close).any(axis=1)
+    close = within(cx - np.asarray(px)[:, None], cy - np.asarray(py)[:, None], tol_cm)
+    return (canvas.read(occupied, rows, cols, False) & close).any(axis=1)
 
 
 def accuracy(

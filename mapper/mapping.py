@@ -166,6 +166,19 @@ class Canvas:
     def inside(self, row, col):
         return (row >= 0) & (row < self.n) & (col >= 0) & (col < self.n)
 
+    def read(self, raster: np.ndarray, row, col, outside) -> np.ndarray:
+        """``raster[row, col]`` where (row, col) is on the canvas (`inside`), ``outside`` where
+        not: the raster framed by a one-cell border of ``outside`` and read at the indices
+        clipped onto it (one gather, no masks; issue 14)."""
+        n = self.n
+        framed = np.full((n + 2, n + 2), outside, dtype=raster.dtype)
+        framed[1:-1, 1:-1] = raster
+        flat = np.clip(row, -1, n)
+        flat *= n + 2
+        flat += np.clip(col, -1, n)
+        flat += n + 3  # (row + 1) * (n + 2) + (col + 1)
+        return framed.ravel().take(flat)
+
     def window(self, xmin: float, xmax: float, ymin: float, ymax: float):
         """Clipped (row slice, col slice) covering a box in cm, padded by one cell; None if off-canvas."""
         c, m = self.cell_cm, self.centre

@@ -134,23 +134,14 @@ def _resample(grey: np.ndarray, canvas: Canvas, frame, box, scale: float, size: 
 def resample_grey(grey: np.ndarray, canvas: Canvas, frame, box, scale: float, size: tuple[int, int]) -> np.ndarray:
     """`_resample`'s raster (h x w uint8). The pixel centres go through `to_map` as a (1, w) row
     of x and an (h, 1) column of y (broadcast: each pixel's map coordinates are the same floats
-    as from the whole meshgrid, with no meshgrid made), their cells are `Canvas.cell_of`'s, and
-    a cell outside the canvas reads a one-cell border of ``UNKNOWN`` around the raster (the
-    index clipped onto it) instead of a mask and two gathers (issue 14)."""
+    as from the whole meshgrid, with no meshgrid made), their cells are `Canvas.cell_of`'s, read
+    by `Canvas.read` (``UNKNOWN`` off the canvas) instead of through a mask (issue 14)."""
     w, h = size
     xmin, _, _, ymax = box
     xs = xmin + (np.arange(w) + 0.5) / scale
     ys = ymax - (np.arange(h) + 0.5) / scale
     row, col = canvas.cell_of(*to_map(frame, xs[None, :], ys[:, None]))
-    n = canvas.n
-    bordered = np.full((n + 2, n + 2), UNKNOWN, dtype=np.uint8)
-    bordered[1:-1, 1:-1] = grey
-    np.clip(row, -1, n, out=row)
-    np.clip(col, -1, n, out=col)
-    row *= n + 2
-    row += col
-    row += n + 3  # (row + 1) * (n + 2) + (col + 1): the bordered raster's flat index
-    return bordered.ravel().take(row)
+    return canvas.read(grey, row, col, UNKNOWN)
 
 
 def _nice_step(span_cm: float, scale: float) -> float:
