@@ -92,11 +92,33 @@ def skeleton(mask: np.ndarray) -> np.ndarray:
     neighbours, exactly one 0->1 transition around them, and the sub-iteration's own
     corner conditions; repeated until nothing changes. Isolated cells and one-cell lines
     stay as they are."""
-    rows, cols = np.nonzero(mask)
     out = np.zeros(mask.shape, dtype=bool)
+    thin = _thinned(mask)
+    if thin is not None:
+        (r0, c0), img = thin
+        out[r0 : r0 + img.shape[0], c0 : c0 + img.shape[1]] = img
+    return out
+
+
+def skeleton_cells(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(skeleton(mask))``: the same cells in the same (row-major) order, found in
+    the thinned box of the mask rather than over the whole canvas."""
+    thin = _thinned(mask)
+    if thin is None:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    (r0, c0), img = thin
+    rows, cols = np.nonzero(img)
+    return rows + r0, cols + c0
+
+
+def _thinned(mask: np.ndarray) -> tuple[tuple[int, int], np.ndarray] | None:
+    """`skeleton` of the mask's bounding box: ((first row, first col), the thinned box), or
+    None for an empty mask. The box from the rows and columns with a cell (``any`` per axis: a
+    full-canvas ``nonzero`` cost more than the thinning; issue 14)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if rows.size == 0:
-        return out
-    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        return None
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     img = np.zeros((r1 - r0 + 2, c1 - c0 + 2), dtype=np.uint8)
     img[1:-1, 1:-1] = mask[r0:r1, c0:c1]
     while True:
@@ -118,8 +140,7 @@ def skeleton(mask: np.ndarray) -> np.ndarray:
                 changed = True
         if not changed:
             break
-    out[r0:r1, c0:c1] = img[1:-1, 1:-1].astype(bool)
-    return out
+    return (int(r0), int(c0)), img[1:-1, 1:-1].astype(bool)
 
 
 # ---------------------------------------------------------------------------- the truth, once
@@ -223,7 +244,7 @@ def score_of(accuracy: float, completeness: float, agreement_value: float) -> fl
 def quality(qt: QualityTruth, occupied: np.ndarray, free: np.ndarray) -> dict[str, Any]:
     """The quality block of one map (boolean canvas arrays) against a prepared truth."""
     canvas = qt.canvas
-    rows, cols = np.nonzero(skeleton(occupied))
+    rows, cols = skeleton_cells(occupied)
     kx, ky = canvas.centre_xy(rows, cols)
     acc = _distances(distance_to_segments(kx, ky, qt.seg, cap_cm=CAP_CM))
     comp = _distances(point_distance(qt.sample_x, qt.sample_y, kx, ky, cap_cm=CAP_CM))
