@@ -122,7 +122,7 @@ class CorrectedReckoning(DeadReckoning):
             return super().move(t_start_ns, self._filled(polls, squals), compass, stop_bearing_deg)
         filled_before = self.filled_polls
         raw = poll_array(polls)  # converted once: the filled counts and the raw totals read it
-        arr = self._filled(raw, squals)
+        arr = poll_array(self._filled(raw, squals))
         dxr, dyr = self.mount.counts_to_robot_cm(arr[:, 1], arr[:, 2])
         # the turn the offset mouse saw: sideways counts over the lever arm (the centre never moves sideways)
         dth = np.degrees(np.asarray(dyr) / self.mount.x_cm)
