@@ -103,7 +103,8 @@ def unblocked(ox: float, oy: float, px: np.ndarray, py: np.ndarray, seg: np.ndar
     arrays are written into buffers made once (``out=``); the operations are the docstring's."""
     n = px.size
     if n > CHUNK:  # a block at a time, its arrays small enough to stay in cache
-        return np.concatenate([unblocked(ox, oy, px[i : i + CHUNK], py[i : i + CHUNK], seg) for i in range(0, n, CHUNK)])
+        blocks = range(0, n, CHUNK)
+        return np.concatenate([unblocked(ox, oy, px[i : i + CHUNK], py[i : i + CHUNK], seg) for i in blocks])
     clear = np.ones(n, dtype=bool)
     if n == 0 or seg.size == 0:
         return clear

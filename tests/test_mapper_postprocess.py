@@ -132,7 +132,8 @@ def test_canvas_read_is_the_masked_lookup(cells, idx, far, seed):
     col = np.array([j for _, j in idx] + [0], dtype=np.int64)
     got = canvas.read(raster, row, col, UNKNOWN)
     assert np.array_equal(got, reference_read(canvas, raster, row, col, UNKNOWN))
-    assert np.array_equal(canvas.read(raster > 128, row, col, False), reference_read(canvas, raster > 128, row, col, False))
+    mask = raster > 128
+    assert np.array_equal(canvas.read(mask, row, col, False), reference_read(canvas, mask, row, col, False))
 
 
 def reference_resample(grey, canvas, frame, box, scale, size):
