@@ -173,9 +173,7 @@ class Canvas:
         n = self.n
         framed = np.full((n + 2, n + 2), outside, dtype=raster.dtype)
         framed[1:-1, 1:-1] = raster
-        flat = np.clip(row, -1, n)
-        flat *= n + 2
-        flat += np.clip(col, -1, n)
+        flat = np.clip(row, -1, n) * (n + 2) + np.clip(col, -1, n)  # (row and col broadcast)
         flat += n + 3  # (row + 1) * (n + 2) + (col + 1)
         return framed.ravel().take(flat)
 

@@ -135,13 +135,24 @@ def resample_grey(grey: np.ndarray, canvas: Canvas, frame, box, scale: float, si
     """`_resample`'s raster (h x w uint8). The pixel centres go through `to_map` as a (1, w) row
     of x and an (h, 1) column of y (broadcast: each pixel's map coordinates are the same floats
     as from the whole meshgrid, with no meshgrid made), their cells are `Canvas.cell_of`'s, read
-    by `Canvas.read` (``UNKNOWN`` off the canvas) instead of through a mask (issue 14)."""
+    by `Canvas.read` (``UNKNOWN`` off the canvas) instead of through a mask (issue 14). A
+    frame turned by whole quarter turns (the embedded scenarios' starts) has separable cells."""
     w, h = size
     xmin, _, _, ymax = box
     xs = xmin + (np.arange(w) + 0.5) / scale
     ys = ymax - (np.arange(h) + 0.5) / scale
-    row, col = canvas.cell_of(*to_map(frame, xs[None, :], ys[:, None]))
-    return canvas.read(grey, row, col, UNKNOWN)
+    x, y = xs[None, :], ys[:, None]
+    c, s = unit(float(frame[2]))
+    if (c == 0.0 or s == 0.0) and np.isfinite([*xs, *ys, float(frame[0]), float(frame[1])]).all():
+        # a quarter-turn frame (unit's cos or sin exactly 0): each map coordinate is a term
+        # times 0 (a zero, whatever its sign, in the same cell) plus one depending on the
+        # column or the row alone, so the cells come from a row of x and a column of y
+        mx = to_map(frame, x, y[:1])[0] if s == 0.0 else to_map(frame, x[:, :1], y)[0]
+        my = to_map(frame, x[:, :1], y)[1] if s == 0.0 else to_map(frame, x, y[:1])[1]
+        row, col = canvas.cell_of(mx, my)
+    else:
+        row, col = canvas.cell_of(*to_map(frame, x, y))
+    return canvas.read(grey, row, col, UNKNOWN)  # (h, w): the indices broadcast
 
 
 def _nice_step(span_cm: float, scale: float) -> float:

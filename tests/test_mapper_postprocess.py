@@ -8,7 +8,8 @@ written from the definitions they must keep: equal values and verdicts, not clos
   tests/test_mapper_visibility.py's definition with ``BATCH`` and ``CHUNK`` shrunk so every
   path runs on small inputs.
 - ``Canvas.read``: ``raster[row, col]`` on the canvas, the outside value off it.
-- ``resample_grey``: map.png's raster as the meshgrid and mask it was built with.
+- ``resample_grey``: map.png's raster as the meshgrid and mask it was built with (quarter-turn
+  frames, whose cells it finds from a row and a column, included).
 - ``near_walls``: ``distance_to_segments(centre, walls) <= within`` for every cell, uncapped.
 - ``skeleton_cells``: ``np.nonzero(skeleton(mask))``.
 - the truth-only baselines scored once: the same blocks as scored afresh, and independent.
@@ -151,7 +152,9 @@ def reference_resample(grey, canvas, frame, box, scale, size):
 
 @settings(max_examples=examples(60), deadline=None)
 @given(
-    frame=st.tuples(st.floats(-300, 300), st.floats(-300, 300), st.floats(-720, 720)),
+    frame=st.tuples(
+        st.floats(-300, 300), st.floats(-300, 300), st.one_of(st.floats(-720, 720), st.sampled_from([0, 90, -90, 180, 270, 450.0]))
+    ),
     cell=st.sampled_from([1.0, 2.5, 5.0, 7.0]),
     box=st.tuples(st.floats(-500, 0), st.floats(0, 500)),
     scale=st.floats(0.05, 3.0),
