@@ -150,11 +150,12 @@ def reference_resample(grey, canvas, frame, box, scale, size):
     return reference_read(canvas, grey, row, col, UNKNOWN)
 
 
+heading = st.one_of(st.floats(-720, 720), st.sampled_from([0, 90, -90, 180, 270, 450.0]))  # quarter turns too
+
+
 @settings(max_examples=examples(60), deadline=None)
 @given(
-    frame=st.tuples(
-        st.floats(-300, 300), st.floats(-300, 300), st.one_of(st.floats(-720, 720), st.sampled_from([0, 90, -90, 180, 270, 450.0]))
-    ),
+    frame=st.tuples(st.floats(-300, 300), st.floats(-300, 300), heading),
     cell=st.sampled_from([1.0, 2.5, 5.0, 7.0]),
     box=st.tuples(st.floats(-500, 0), st.floats(0, 500)),
     scale=st.floats(0.05, 3.0),
