@@ -18,14 +18,21 @@ it still needs (issue 14; the report was dominated by this at 1 cm cells):
 - per origin, the points already visible from an earlier stop and those out of range are
   not asked again;
 - segments are visited one at a time over all the points still open (long numpy arrays, no
-  (points x segments) temporaries), the wall that hides the most likely first (the largest
-  angle seen from the origin), and a point hidden by one wall is dropped: most cells in
-  range of a stop lie outside the arena, and its outer wall hides them at once;
+  (points x segments) temporaries, written into buffers made once), the wall that hides the
+  most likely first (the largest angle seen from the origin), and a point hidden by one wall
+  is dropped: most cells in range of a stop lie outside the arena, and its outer wall hides
+  them at once; once the open points times the walls left are at most ``BATCH`` pairs they
+  are evaluated at once (a visit's numpy calls cost more than a few hundred points), and
+  points come in blocks of ``CHUNK`` (at 1 cm a stop has a million cells in range: arrays
+  that size fall out of the cache at every visit);
+- the range test is `within`: the squared length decides far from the circle, hypot near it;
 - the cell centres' verdicts are computed once per truth (`visible_cells`, cached): the
   accuracy's free-space truth and coverage and the quality's region look them up.
 
 tests/test_mapper_visibility.py keeps the straightforward (points x segments) evaluation as
-its reference and asserts equal verdicts (Hypothesis), on ties and degenerate walls too.
+its reference and asserts equal verdicts (Hypothesis), on ties and degenerate walls too;
+tests/test_mapper_postprocess.py runs it through every path (``BATCH``, ``CHUNK`` shrunk) and
+`within` against hypot.
 """
 
 from __future__ import annotations
