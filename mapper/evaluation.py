@@ -50,7 +50,7 @@ import numpy as np
 
 from mapper.mapping import Canvas, MapBuilder, Pose, make_builder, rotate
 from mapper.render import Panel, View, map_image, render_figure
-from mapper.visibility import visible_any, visible_cells
+from mapper.visibility import visible_any, visible_cells, within
 
 if TYPE_CHECKING:
     from mapper.mission import Calibration, MissionResult
@@ -124,6 +124,51 @@ def distance_to_segments(px, py, seg: np.ndarray, chunk: int = 4096, cap_cm: flo
     return out
 
 
+def near_walls(canvas: Canvas, seg: np.ndarray, within_cm: float, cap_cm: float | None = None) -> np.ndarray:
+    """The canvas cells (a read-only bool array) whose centre lies within ``within_cm`` of a
+    segment: ``distance_to_segments(centre, seg, cap_cm=cap) <= within_cm`` for every cell,
+    with ``cap`` = ``cap_cm`` (default ``within_cm``; at least ``within_cm``), the same verdict.
+
+    Why: the accuracy asks it of the occupied and known cells of both maps and of the visible
+    cells, the quality of its scoring window (issue 14). Computed once per truth and cap over
+    the window of the cells that can lie within the cap of a wall (the segments' box widened
+    by it, padded by a cell): every distance there is `distance_to_segments`' own float up to
+    the cap (the nearest segment is always among those it compares), and a cell outside lies
+    farther than the cap from every segment."""
+    cap = float(within_cm if cap_cm is None else cap_cm)
+    if not cap >= within_cm:
+        raise ValueError(f"cap_cm must be >= within_cm ({within_cm}), got {cap_cm}")
+    seg = np.ascontiguousarray(seg, dtype=float).reshape(-1, 4)
+    return _near_walls(canvas, seg.tobytes(), float(within_cm), cap)
+
+
+@functools.lru_cache(maxsize=8)
+def _near_walls(canvas: Canvas, seg_bytes: bytes, within_cm: float, cap_cm: float) -> np.ndarray:
+    out = np.zeros(canvas.shape, dtype=bool)
+    win, d = _wall_distances(canvas, seg_bytes, cap_cm)
+    if win is not None:
+        out[win] = d <= within_cm
+    out.flags.writeable = False
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _wall_distances(canvas: Canvas, seg_bytes: bytes, cap_cm: float) -> tuple[tuple[slice, slice] | None, np.ndarray]:
+    """`near_walls`' window and its cells' `distance_to_segments` (capped at ``cap_cm``)."""
+    seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
+    if seg.size == 0:
+        return None, np.zeros((0, 0))
+    if np.isfinite(seg).all():
+        xs, ys = np.concatenate([seg[:, 0], seg[:, 2]]), np.concatenate([seg[:, 1], seg[:, 3]])
+        win = canvas.window(xs.min() - cap_cm, xs.max() + cap_cm, ys.min() - cap_cm, ys.max() + cap_cm)
+    else:  # no box to trust: every cell
+        win = (slice(0, canvas.n), slice(0, canvas.n))
+    if win is None:
+        return None, np.zeros((0, 0))
+    gx, gy = np.broadcast_arrays(*canvas.grid_xy(*win))
+    return win, distance_to_segments(gx, gy, seg, cap_cm=cap_cm).reshape(gx.shape)
+
+
 def sample_segments(seg: np.ndarray, step_cm: float) -> tuple[np.ndarray, np.ndarray]:
     xs, ys = [], []
     for x0, y0, x1, y1 in seg:
@@ -136,20 +181,42 @@ def sample_segments(seg: np.ndarray, step_cm: float) -> tuple[np.ndarray, np.nda
     return np.concatenate(xs), np.concatenate(ys)
 
 
+def visible_wall_samples(
+    seg: np.ndarray, step_cm: float, origins: Sequence[tuple[float, float]], max_cm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The truth walls sampled every ``step_cm`` (`sample_segments`) and which samples are
+    visible from some origin (`visible_any`), as read-only arrays ``(x, y, seen)``. They depend
+    on the truth alone, so they are computed once: the accuracy of both maps (the run's and the
+    true poses') and the quality's completeness read the same samples (issue 14)."""
+    seg = np.ascontiguousarray(seg, dtype=float).reshape(-1, 4)
+    key = tuple((float(x), float(y)) for x, y in origins)
+    return _visible_wall_samples(seg.tobytes(), float(step_cm), key, float(max_cm))
+
+
+@functools.lru_cache(maxsize=4)
+def _visible_wall_samples(
+    seg_bytes: bytes, step_cm: float, origins: tuple, max_cm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
+    sx, sy = sample_segments(seg, step_cm)
+    seen = visible_any(origins, sx, sy, seg, max_cm) if sx.size else np.zeros(0, dtype=bool)
+    for a in (sx, sy, seen):
+        a.flags.writeable = False
+    return sx, sy, seen
+
+
 def _near_occupied(canvas: Canvas, occupied: np.ndarray, px, py, tol_cm: float) -> np.ndarray:
-    """For each point, whether an occupied cell centre lies within tol_cm."""
+    """For each point, whether an occupied cell centre lies within tol_cm (``np.hypot`` of the
+    differences <= tol_cm, by `within`); the cells around each point read by `Canvas.read`."""
     c = canvas.cell_cm
     k = math.ceil(tol_cm / c) + 1
     offs = np.array([(di, dj) for di in range(-k, k + 1) for dj in range(-k, k + 1)])
     row, col = canvas.cell_of(px, py)
     rows = row[:, None] + offs[None, :, 0]
     cols = col[:, None] + offs[None, :, 1]
-    ok = canvas.inside(rows, cols)
     cx, cy = canvas.centre_xy(rows, cols)
-    close = np.hypot(cx - np.asarray(px)[:, None], cy - np.asarray(py)[:, None]) <= tol_cm
-    occ = np.zeros(rows.shape, dtype=bool)
-    occ[ok] = occupied[rows[ok], cols[ok]]
-    return (occ & close).any(axis=1)
+    close = within(cx - np.asarray(px)[:, None], cy - np.asarray(py)[:, None], tol_cm)
+    return (canvas.read(occupied, rows, cols, False) & close).any(axis=1)
 
 
 def accuracy(
@@ -179,25 +246,21 @@ def accuracy(
 
     # walls
     orow, ocol = np.nonzero(occupied)
-    ox_, oy_ = canvas.centre_xy(orow, ocol)
-    d_occ = distance_to_segments(ox_, oy_, seg, cap_cm=tol_cm)
-    precision = float(np.mean(d_occ <= tol_cm)) if orow.size else 0.0
-    sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
+    near = near_walls(canvas, seg, tol_cm)
+    precision = float(np.mean(near[orow, ocol])) if orow.size else 0.0
+    sx, sy, seen = visible_wall_samples(seg, canvas.cell_cm / 2.0, origins, max_range_cm)
     if sx.size:
-        seen = visible_any(origins, sx, sy, seg, max_range_cm)
         hit = _near_occupied(canvas, occupied, sx, sy, tol_cm)
         recall = float(hit[seen].mean()) if seen.any() else 0.0
         recall_all = float(hit.mean())
     else:
-        seen = np.zeros(0, dtype=bool)
         recall = recall_all = 0.0
 
     # free space
     known = free | occupied
     krow, kcol = np.nonzero(known)
-    kx, ky = canvas.centre_xy(krow, kcol)
-    band = distance_to_segments(kx, ky, seg, cap_cm=tol_cm) <= tol_cm
-    kr, kc, kx, ky = krow[~band], kcol[~band], kx[~band], ky[~band]
+    band = near[krow, kcol]
+    kr, kc = krow[~band], kcol[~band]
     truth_free = visible_cells(canvas, origins, seg, max_range_cm)[kr, kc]
     map_free = free[kr, kc]
     inter = int(np.sum(map_free & truth_free))
@@ -256,8 +319,7 @@ def _coverage_total(canvas: Canvas, origins: tuple, seg_bytes: bytes, max_cm: fl
     Depends on the truth alone, so it is cached: a run scores two maps against one truth."""
     seg = np.frombuffer(seg_bytes, dtype=float).reshape(-1, 4)
     r, c = np.nonzero(visible_cells(canvas, origins, seg, max_cm))
-    x, y = canvas.centre_xy(r, c)
-    return int(np.count_nonzero(distance_to_segments(x, y, seg, cap_cm=tol_cm) > tol_cm))
+    return int(np.count_nonzero(~near_walls(canvas, seg, tol_cm)[r, c]))
 
 
 @dataclass(frozen=True)

@@ -33,16 +33,17 @@ outer rectangle, inside free) beat the real map. Here (docs/mapper.md, "Map qual
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from mapper.evaluation import distance_to_segments, sample_segments
+from mapper.evaluation import distance_to_segments, near_walls, sample_segments, visible_wall_samples
 from mapper.mapping import Canvas, rotate
-from mapper.visibility import disc_map, visible_any, visible_cells
+from mapper.visibility import disc_map, visible_cells
 
 CAP_CM = 100.0  # distances are capped here for the mean and p90 (no skeleton at all: every distance is the cap)
 NEAR_CM = (5.0, 10.0)  # the fractions reported, and averaged into accuracy and completeness
@@ -68,7 +69,7 @@ def point_distance(px, py, qx, qy, chunk: int = 2048, cap_cm: float | None = Non
     out = np.full(px.shape, np.inf)
     if qx.size == 0:
         return out
-    step = chunk if cap_cm is None else min(chunk, 256)
+    step = chunk if cap_cm is None else min(chunk, 64)  # small chunks, tight boxes (64: fastest at 5 and 1 cm)
     for i in range(0, px.size, step):
         x, y = px[i : i + step], py[i : i + step]
         cx, cy = qx, qy
@@ -91,11 +92,33 @@ def skeleton(mask: np.ndarray) -> np.ndarray:
     neighbours, exactly one 0->1 transition around them, and the sub-iteration's own
     corner conditions; repeated until nothing changes. Isolated cells and one-cell lines
     stay as they are."""
-    rows, cols = np.nonzero(mask)
     out = np.zeros(mask.shape, dtype=bool)
+    thin = _thinned(mask)
+    if thin is not None:
+        (r0, c0), img = thin
+        out[r0 : r0 + img.shape[0], c0 : c0 + img.shape[1]] = img
+    return out
+
+
+def skeleton_cells(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero(skeleton(mask))``: the same cells in the same (row-major) order, found in
+    the thinned box of the mask rather than over the whole canvas."""
+    thin = _thinned(mask)
+    if thin is None:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    (r0, c0), img = thin
+    rows, cols = np.nonzero(img)
+    return rows + r0, cols + c0
+
+
+def _thinned(mask: np.ndarray) -> tuple[tuple[int, int], np.ndarray] | None:
+    """`skeleton` of the mask's bounding box: ((first row, first col), the thinned box), or
+    None for an empty mask. The box from the rows and columns with a cell (``any`` per axis: a
+    full-canvas ``nonzero`` cost more than the thinning; issue 14)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if rows.size == 0:
-        return out
-    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+        return None
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     img = np.zeros((r1 - r0 + 2, c1 - c0 + 2), dtype=np.uint8)
     img[1:-1, 1:-1] = mask[r0:r1, c0:c1]
     while True:
@@ -117,8 +140,7 @@ def skeleton(mask: np.ndarray) -> np.ndarray:
                 changed = True
         if not changed:
             break
-    out[r0:r1, c0:c1] = img[1:-1, 1:-1].astype(bool)
-    return out
+    return (int(r0), int(c0)), img[1:-1, 1:-1].astype(bool)
 
 
 # ---------------------------------------------------------------------------- the truth, once
@@ -138,6 +160,8 @@ class QualityTruth:
     near: np.ndarray  # bool, window: within TOL_CM of a wall (wall cells included)
     sample_x: np.ndarray  # truth wall samples in the region (every half cell)
     sample_y: np.ndarray
+    # the scores of the baselines that depend on this truth alone (`baselines`), made once
+    truth_only: dict[str, dict[str, Any]] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(
@@ -150,20 +174,17 @@ class QualityTruth:
         win = canvas.window(min(xs) - reach, max(xs) + reach, min(ys) - reach, max(ys) + reach)
         if win is None:
             win = (slice(0, canvas.n), slice(0, canvas.n))
-        x, y = canvas.grid_xy(*win)
-        gx, gy = np.broadcast_arrays(x, y)
-        d = distance_to_segments(gx, gy, seg, cap_cm=max(TOL_CM, canvas.cell_cm * math.sqrt(0.5))).reshape(gx.shape)
+        on_wall, cap = canvas.cell_cm * math.sqrt(0.5), max(TOL_CM, canvas.cell_cm * math.sqrt(0.5))
         # every cell in range of a stop lies inside the window (it covers each stop's reach)
         region = visible_cells(canvas, origins, seg, max_range_cm)[win].copy()
-        sx, sy = sample_segments(seg, canvas.cell_cm / 2.0)
-        seen = visible_any(origins, sx, sy, seg, max_range_cm) if sx.size else np.zeros(0, dtype=bool)
+        sx, sy, seen = visible_wall_samples(seg, canvas.cell_cm / 2.0, origins, max_range_cm)
         return cls(
             canvas,
             seg,
             win,
             region,
-            d <= canvas.cell_cm * math.sqrt(0.5),
-            d <= max(TOL_CM, canvas.cell_cm * math.sqrt(0.5)),
+            near_walls(canvas, seg, on_wall, cap)[win].copy(),
+            near_walls(canvas, seg, cap)[win].copy(),
             sx[seen],
             sy[seen],
         )
@@ -223,7 +244,7 @@ def score_of(accuracy: float, completeness: float, agreement_value: float) -> fl
 def quality(qt: QualityTruth, occupied: np.ndarray, free: np.ndarray) -> dict[str, Any]:
     """The quality block of one map (boolean canvas arrays) against a prepared truth."""
     canvas = qt.canvas
-    rows, cols = np.nonzero(skeleton(occupied))
+    rows, cols = skeleton_cells(occupied)
     kx, ky = canvas.centre_xy(rows, cols)
     acc = _distances(distance_to_segments(kx, ky, qt.seg, cap_cm=CAP_CM))
     comp = _distances(point_distance(qt.sample_x, qt.sample_y, kx, ky, cap_cm=CAP_CM))
@@ -296,19 +317,28 @@ def shoebox_map(canvas: Canvas, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return occupied, free
 
 
+TRUTH_ONLY = ("empty", "all_free", "shoebox")  # baselines that depend on the truth alone, not on stops_xy
+
+
 def baselines(qt: QualityTruth, stops_xy: Sequence[tuple[float, float]]) -> dict[str, dict[str, Any]]:
     """The same score for trivial maps: sensorless ``empty`` (all unknown), ``all_free``,
     ``stop_discs`` (free within DISC_CM of each stop: the robot's positions and nothing the
-    sonar saw) and ``shoebox`` (handed the truth's outer walls, inside free; a reference)."""
+    sonar saw) and ``shoebox`` (handed the truth's outer walls, inside free; a reference).
+    The ``TRUTH_ONLY`` ones are scored once per truth (kept in ``qt.truth_only``; a run's two
+    blocks get copies): only ``stop_discs`` depends on the poses (issue 14)."""
     canvas = qt.canvas
+    if not qt.truth_only:
+        none = np.zeros(canvas.shape, dtype=bool)
+        fixed = {
+            "empty": (none, none),
+            "all_free": (none, np.ones(canvas.shape, dtype=bool)),
+            "shoebox": shoebox_map(canvas, qt.seg),
+        }
+        qt.truth_only.update({name: quality(qt, occ, free) for name, (occ, free) in fixed.items()})
     none = np.zeros(canvas.shape, dtype=bool)
-    maps = {
-        "empty": (none, none),
-        "all_free": (none, np.ones(canvas.shape, dtype=bool)),
-        "stop_discs": (none, disc_map(canvas, stops_xy, DISC_CM)),
-        "shoebox": shoebox_map(canvas, qt.seg),
-    }
-    return {name: quality(qt, occ, free) for name, (occ, free) in maps.items()}
+    discs = quality(qt, none, disc_map(canvas, stops_xy, DISC_CM))
+    kept = {name: copy.deepcopy(qt.truth_only[name]) for name in TRUTH_ONLY}
+    return {"empty": kept["empty"], "all_free": kept["all_free"], "stop_discs": discs, "shoebox": kept["shoebox"]}
 
 
 def quality_block(
