@@ -4,11 +4,12 @@ and the host's ports onto the rig, opened as a user's program opens them.
 ``MissionSession(scenario, ...)`` builds the world, a clock (virtual, or the wall clock with
 ``realtime``), the rig with the world's range/heading/motion sources, the trace, and the
 ports: pyserial URLs ``sonarhil://srf02`` (9600 8N2) and ``sonarhil://tic`` (9600 8N1), or
-with ``realtime`` real ptys; an smbus2-compatible bus for the CMPS03 and an
-spidev-compatible device for the ADNS-3080. It also plays the two parts a mission leaves
-to its caller (mapper/mission.py): the operator (``WorldOperator``: the world moves and
-turns the robot) and the observer (``TraceObserver``: one ``truth`` event a stop and a
-calibration turn in the trace, and the same truth kept as plain data for the evaluation).
+with ``realtime`` real ptys (the host's writes stamped at the call: `StampedSerial`); an
+smbus2-compatible bus for the CMPS03 and an spidev-compatible device for the ADNS-3080. It also
+plays the two parts a mission leaves to its caller (mapper/mission.py): the operator
+(``WorldOperator``: the world moves and turns the robot) and the observer (``TraceObserver``:
+one ``truth`` event a stop and a calibration turn in the trace, and the same truth kept as plain
+data for the evaluation).
 Closing it closes the ports, the rig, the trace and the clock, in that order.
 """
 
@@ -31,21 +32,48 @@ from emulators.world.world import World
 DEFAULT_SCENARIO = "arena"
 
 
+class StampedSerial(serial.Serial):
+    """pyserial on a `PtyBridge`'s pty, for a host in this process: reads and line settings go
+    through the pty; each write reaches the line model at the time of the call
+    (`PtyBridge.stamped_write`), as the LD_PRELOAD shim does for a program (docs/serial.md
+    "Host-stamped writes"). Written into the pty instead, the bytes would be stamped when the
+    bridge's thread reads them, late by however late that thread runs: on a loaded machine the
+    mapper's 70 ms wait after a ranging command then reached the SRF02 as less than its 65 ms
+    window (docs/devices/srf02.md SRF02-TIMING-1, SRF02-TIMING-2), the get-range was ignored
+    and a correct driver timed out. This process knows when it wrote, so it says so."""
+
+    def __init__(self, bridge: Any, clock: Any, **settings: Any) -> None:
+        """``bridge``: a started `PtyBridge` (its pty is opened); ``clock``: the rig's."""
+        self._bridge, self._stamp_clock = bridge, clock
+        super().__init__(bridge.path, **settings)
+
+    def write(self, data: Any) -> int:
+        if not self.is_open:
+            raise serial.PortNotOpenError()
+        raw = bytes(data)
+        self._bridge.stamped_write(raw, self._stamp_clock.now_ns())
+        return len(raw)
+
+
 class HostPorts:
-    """The host's side of the rig, opened as a user's program opens them."""
+    """The host's side of the rig, opened as a user's program opens them (in real time, on
+    ptys, with `StampedSerial`)."""
 
     def __init__(self, rig, clock, trace, realtime: bool) -> None:
         self.bridges = []
+        self.srf02: serial.SerialBase
+        self.tic: serial.SerialBase
         if realtime:
             from emulators.ports.pty_bridge import PtyBridge
 
-            paths = {}
+            bridges = {}
             for name in ("srf02", "tic"):
-                bridge = PtyBridge(rig.serial_endpoints[name])
-                paths[name] = bridge.start()
-                self.bridges.append(bridge)
-            self.srf02 = serial.Serial(paths["srf02"], baudrate=9600, bytesize=8, parity="N", stopbits=2, timeout=0.5)
-            self.tic = serial.Serial(paths["tic"], baudrate=9600, bytesize=8, parity="N", stopbits=1, timeout=0.5)
+                bridges[name] = PtyBridge(rig.serial_endpoints[name])
+                bridges[name].start()
+                self.bridges.append(bridges[name])
+            line = {"baudrate": 9600, "bytesize": 8, "parity": "N", "timeout": 0.5}
+            self.srf02 = StampedSerial(bridges["srf02"], clock, stopbits=2, **line)  # SRF02-SER-1: 8N2
+            self.tic = StampedSerial(bridges["tic"], clock, stopbits=1, **line)  # TIC-LINK-1: 8N1
         else:
             protocol_sonarhil.install()
             for name in ("srf02", "tic"):

@@ -5,15 +5,19 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
 
 from conformance.rules import check_trace
+from emulators.session import MissionSession
 from emulators.world.scenario import load_scenario
+from mapper.drivers.srf02 import SRF02SerialDriver
 from mapper.evaluation import segments_to_map
 from mapper.mapping import PaperMap, Pose, or_merge, rasterise_plot, sonar_origin
 from mission_support import run_scenario
+from protocol import srf02
 from protocol.trace import read_trace
 from sonarhil import cli
 
@@ -173,6 +177,40 @@ def test_realtime_runs_the_same_stack_over_ptys(tmp_path):
     assert res.report["stops"] == 1 and res.report["realtime"] is True
     assert res.report["acquisition"]["readings"] == 12
     assert res.report["walls"]["precision"] >= 0.3
+
+
+LATE_NS = 200_000_000
+
+
+def test_a_realtime_sessions_writes_count_from_the_call_not_from_when_the_bridge_reads_them(tmp_path):
+    """The realtime session's host writes are stamped at the call (emulators/session.py
+    StampedSerial). The first delivery to the SRF02's endpoint is held back LATE_NS, as a loaded
+    machine holds back the thread that delivers it: the ranging command still counts from when
+    the driver wrote it, so its 70 ms wait reaches the model whole and the get-range is answered
+    (docs/devices/srf02.md SRF02-TIMING-1, SRF02-TIMING-2). Stamped when the bridge read them,
+    both commands reached the model LATE_NS late, together: the get-range came while ranging,
+    was ignored, and the correct driver timed out (what failed the realtime run under load)."""
+    with MissionSession(load_scenario("paper-fig3"), realtime=True, trace_path=tmp_path / "trace.jsonl") as s:
+        endpoint = s.rig.serial_endpoints["srf02"]
+        inner, calls = endpoint.host_write, []
+
+        def late(data, t_ns=None):
+            calls.append(len(data))
+            if len(calls) == 1:
+                time.sleep(LATE_NS / 1e9)
+            return inner(data, t_ns)
+
+        endpoint.host_write = late
+        driver = SRF02SerialDriver(s.ports.srf02, s.clock)
+        before = s.clock.now_ns()
+        cm = driver.range_cm()
+    events = read_trace(tmp_path / "trace.jsonl").events
+    writes = [e for e in events if e["kind"] == "serial" and e["port"] == "srf02" and e["dir"] == "host>dev"]
+    assert [e["data"] for e in writes] == ["0051", "005e"]
+    assert before <= writes[0]["t_ns"] < before + LATE_NS  # when the driver wrote, not when it arrived
+    assert writes[1]["t_ns"] - writes[0]["t_ns"] >= srf02.READY_NS  # the driver's whole wait
+    assert not [e for e in events if e["kind"] == "ignored" and e["port"] == "srf02"]
+    assert 0 < cm < 600
 
 
 def test_rotating_the_whole_world_and_north_leaves_the_start_anchored_map_unchanged(fig3):

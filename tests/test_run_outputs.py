@@ -23,12 +23,25 @@ from sonarhil.run_outputs import OUTPUTS, RunDirectory
 
 
 def _start(out: Path) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "sonarhil", "run", "arena", "--no-progress", "--out", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    """The run as from a terminal, SIGINT at its default. An ignored signal stays ignored across
+    exec, and Python then never turns SIGINT into KeyboardInterrupt: a suite started in the
+    background of a non-interactive shell (`make test &`, some CI runners) has SIGINT ignored,
+    and the run would ignore it too and finish (exit 0), as a background job should. Handled
+    signals are reset to the default on exec, so a handler in this process for the Popen is
+    enough; SIG_IGN comes back after."""
+    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-m", "sonarhil", "run", "arena", "--no-progress", "--out", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _wait_mid_tour(proc: subprocess.Popen, out: Path, timeout_s: float = 60.0) -> None:

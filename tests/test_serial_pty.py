@@ -16,11 +16,26 @@ from emulators.rig import build_rig
 from emulators.trace import Trace
 from protocol.trace import read_trace
 
-CLIENT = textwrap.dedent("""
+# How long the client waits between the ranging command and "get range". A plain pty client's
+# bytes are stamped when the bridge's thread reads them (docs/serial.md "Host-stamped writes"),
+# so on a loaded machine the gap the SRF02 sees is the client's own less the difference of two
+# read latencies: measured down to 50.72 ms short (bench/bench_serial_stamps.py, load average
+# about 7, docs/serial.md), and under 2-core CPU load in this suite 6 ms short of a 70 ms wait,
+# which fails the 65 ms window (SRF02-TIMING-1, SRF02-TIMING-2). These tests check line settings
+# and reopening, not that window (virtual time checks it exactly: tests/test_srf02_serial.py),
+# so the client waits the 65 ms window plus a 435 ms scheduling allowance, over 8 times the
+# worst error measured; a longer wait is still a correct host (the part stays ready).
+WAIT_S = 0.5
+# a read returns as soon as its 2 bytes are in: the timeout is only a deadline, paid in full
+# only where no valid reply comes (19200 baud). The reply is due 2.3 ms after the command
+# (SRF02-SER-1); 2 s allows the bridge's pacing thread to run late by far more than the tens of
+# ms measured under load
+READ_TIMEOUT_S = 2.0
+CLIENT = textwrap.dedent(f"""
     import serial, sys, time
     path, baud, bits, parity, stop = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
-    p = serial.Serial(path, baudrate=baud, bytesize=bits, parity=parity, stopbits=stop, timeout=0.5)
-    p.write(bytes([0x00, 0x51])); time.sleep(0.07); p.write(bytes([0x00, 0x5E]))
+    p = serial.Serial(path, baudrate=baud, bytesize=bits, parity=parity, stopbits=stop, timeout={READ_TIMEOUT_S})
+    p.write(bytes([0x00, 0x51])); time.sleep({WAIT_S}); p.write(bytes([0x00, 0x5E]))
     r = p.read(2)
     print(r.hex())
     p.close()
