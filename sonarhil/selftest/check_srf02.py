@@ -53,9 +53,10 @@ def test_reply_lengths(target: Any) -> None:
     sizes = {}
     for name, command in (("range", srf02.GET_RANGE), ("minimum", srf02.GET_MINIMUM)):
         sizes[name] = len(reply(target, port, command))
-    send(port, srf02.REAL_RANGE_CM_AUTO)
-    target.clock.sleep_ns(SETTLE_NS)
-    sizes["send-back"] = port.in_waiting
+    # waited for as the other replies are, up to the port's timeout: a fixed wait (80 ms, 10 ms
+    # past the send-back's end, SRF02-TIMING-2) missed it behind a USB adapter's 16 ms latency
+    # (`HardwareTarget.latency_ns`) or a loaded machine, and counted a whole reply as 0 bytes
+    sizes["send-back"] = len(reply(target, port, srf02.REAL_RANGE_CM_AUTO))
     target.measured(f"version {version[0]}; " + ", ".join(f"{k} {v} B" for k, v in sizes.items()))
     expect(set(sizes.values()) == {2}, "want 2 bytes each: " + ", ".join(f"{k} {v}" for k, v in sizes.items()))
 
