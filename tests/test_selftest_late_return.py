@@ -1,6 +1,6 @@
-"""The SRF02 busy-window checks of `sonarhil selftest` against a host that is descheduled after
-its command left, and the reply-length check behind a port that hands received bytes over late:
-the part is not to blame, so the check must not fail it.
+"""The SRF02 busy-window checks and the Tic's command-timeout check of `sonarhil selftest`
+against a host that is descheduled after its command left, and the reply-length check behind a
+port that hands received bytes over late: the part is not to blame, so the check must not fail it.
 
 Found in review: under load (full suite, load average 6) the hardware-path test failed with
 "reply byte 63.1 ms after the command: before the 65 ms window ended" on the strict emulator:
@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from sonarhil.selftest import check_srf02, check_srf02_i2c
+from sonarhil.selftest import check_srf02, check_srf02_i2c, check_tic
 from sonarhil.selftest.runner import run_one
 from sonarhil.selftest.targets import EmulatorTarget
 
@@ -25,8 +25,8 @@ LATE_NS = 3_000_000
 class _LateReturn:
     """A port whose flush (the frame has left) or a bus whose write returns ``LATE_NS`` late."""
 
-    def __init__(self, inner: Any, clock: Any) -> None:
-        self._inner, self._clock = inner, clock
+    def __init__(self, inner: Any, clock: Any, late_ns: int = LATE_NS) -> None:
+        self._inner, self._clock, self._late_ns = inner, clock, late_ns
 
     def __getattr__(self, name: str) -> Any:
         attr = getattr(self._inner, name)
@@ -35,7 +35,7 @@ class _LateReturn:
 
         def late(*args: Any, **kwargs: Any) -> Any:
             out = attr(*args, **kwargs)
-            self._clock.sleep_ns(LATE_NS)
+            self._clock.sleep_ns(self._late_ns)
             return out
 
         return late
@@ -59,6 +59,24 @@ def test_a_late_return_from_write_does_not_fail_a_part_with_the_fixed_window(fn)
 def test_a_window_1_ms_short_still_fails_on_that_host(fn):
     outcome = run_one(DescheduledHost({"srf02": {"busy_ms": 64.0}}), fn.selftest_check)
     assert outcome.status == "fail" and "before the 65 ms window ended" in outcome.detail
+
+
+TIC_LATE_NS = 150_000_000  # more than the check's 100 ms either side of the command timeout
+
+
+class DescheduledTicHost(EmulatorTarget):
+    def tic_serial(self) -> Any:
+        return _LateReturn(super().tic_serial(), self.clock, TIC_LATE_NS)
+
+
+def test_a_late_return_from_the_reset_does_not_set_off_a_correct_tics_command_timeout_early():
+    """docs/devices/tic.md TIC-ERR-2, TIC-SET-2: the timeout runs from the reset command; the
+    query 100 ms before it counts from when the reset was written. Counted from the write's
+    return, 150 ms late, the query came 50 ms after the timeout and failed a correct Tic (seen
+    once under 4 CPU hogs in tests/test_selftest_hardware.py)."""
+    outcome = run_one(DescheduledTicHost(), check_tic.test_command_timeout.selftest_check)
+    assert outcome.status == "pass", outcome.detail
+    assert outcome.detail == "timeout 1000 ms: clear at -100 ms, set at +100 ms"
 
 
 ADAPTER_LATENCY_NS = 16_000_000  # a USB serial adapter's latency timer (HardwareTarget.latency_ns allows 20 ms)

@@ -57,9 +57,12 @@ def test_command_timeout(target: Any) -> None:
     timeout_ms = int.from_bytes(block(port, tic.GET_SETTING, tic.SETTING_COMMAND_TIMEOUT, 2), "little")
     if timeout_ms == 0:
         raise NotRun("the command timeout is disabled on this Tic (setting 0x09 is 0)")
-    send(port, tic.RESET_COMMAND_TIMEOUT)
+    # timed from when the reset's write began, not from its return: a host descheduled after the
+    # write (or a write() that returns once the bytes are on the line, under the shim) must not
+    # move the -100 ms query past the timeout (a correct Tic failing under load)
     t0 = target.clock.now_ns()
-    target.clock.sleep_ns(timeout_ms * 1_000_000 - 100_000_000)
+    send(port, tic.RESET_COMMAND_TIMEOUT)
+    target.clock.sleep_ns(t0 + timeout_ms * 1_000_000 - 100_000_000 - target.clock.now_ns())
     before = errors(port) & bit(tic.ErrorBit.COMMAND_TIMEOUT)  # a get variable does not restart it
     target.clock.sleep_ns(t0 + timeout_ms * 1_000_000 + 100_000_000 - target.clock.now_ns())
     after = errors(port) & bit(tic.ErrorBit.COMMAND_TIMEOUT)
