@@ -29,8 +29,9 @@ SONARHIL = [sys.executable, "-m", "sonarhil"]
 CLIENT = textwrap.dedent("""
     import serial, sys, time
     path, baud, bits, parity, stop = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
+    wait_s = float(sys.argv[6]) if len(sys.argv) > 6 else 0.07
     p = serial.Serial(path, baudrate=baud, bytesize=bits, parity=parity, stopbits=stop, timeout=0.5)
-    p.write(bytes([0x00, 0x51])); time.sleep(0.07); p.write(bytes([0x00, 0x5E]))
+    p.write(bytes([0x00, 0x51])); time.sleep(wait_s); p.write(bytes([0x00, 0x5E]))
     print(p.read(2).hex())
     p.close()
 """)
@@ -183,7 +184,9 @@ def test_without_a_server_the_shim_changes_nothing_and_never_waits(pty_served, t
     env = server.client_env()
     env["SONARHIL_SOCKET"] = str(tmp_path / "nobody.sock")
     t0 = time.monotonic()
-    out = run(env, sys.executable, "-c", CLIENT, bridge.path, "9600", "8", "N", "2")
+    # no server, so no stamped writes: the bridge times each byte when its thread reads it, which
+    # under load can bring a 70 ms wait under the 65 ms ranging window; wait 0.5 s (docs/serial.md)
+    out = run(env, sys.executable, "-c", CLIENT, bridge.path, "9600", "8", "N", "2", "0.5")
     assert time.monotonic() - t0 < 10
     assert correct(reply_value(out))
     out = run(env, sys.executable, "-c", CLIENT, bridge.path, "9600", "7", "E", "1")
