@@ -99,13 +99,17 @@ def poll_array(polls) -> np.ndarray:
     """Mouse polls (t_ns, dx, dy) as an (n, 3) float array, the values ``np.asarray(polls,
     dtype=float)`` holds (each number converted on its own, as there), built in one pass over
     the numbers rather than through numpy's nested-sequence discovery (issue 14: a tour has
-    36 k polls); an array is used as it is."""
+    36 k polls); an array is used as it is. Anything but a sequence of triples (a pair beside
+    a 4-tuple: the right total, a flat list of numbers) gets numpy's own verdict (or error)."""
     if isinstance(polls, np.ndarray):
         return np.asarray(polls, dtype=float).reshape(-1, 3)
-    flat = np.fromiter(itertools.chain.from_iterable(polls), dtype=float)
-    if flat.size != 3 * len(polls):  # not (t, dx, dy) triples: numpy's own verdict (and error)
+    try:
+        triples = set(map(len, polls)) == {3}  # each poll, not just the total (rev15)
+    except TypeError:  # a poll without a length: not a triple
+        triples = False
+    if not triples:
         return np.asarray(polls, dtype=float).reshape(-1, 3)
-    return flat.reshape(-1, 3)
+    return np.fromiter(itertools.chain.from_iterable(polls), dtype=float).reshape(-1, 3)
 
 
 def integrate_polls(pose: Pose, d_robot_x, d_robot_y, thetas_deg, mount: MouseMount) -> Pose:

@@ -240,6 +240,42 @@ def test_poll_array_is_numpys_conversion(polls):
     assert np.array_equal(poll_array(want), want)
 
 
+def _numpys_verdict(polls):
+    try:
+        return np.asarray(polls, dtype=float).reshape(-1, 3)
+    except (ValueError, TypeError) as exc:
+        return type(exc)
+
+
+@settings(max_examples=examples(100), deadline=None)
+@given(polls=st.lists(st.lists(st.integers(-(2**40), 2**40), max_size=5).map(tuple), min_size=1, max_size=8))
+def test_poll_array_gives_numpys_verdict_on_polls_that_are_not_triples(polls):
+    """Ragged polls, pairs, quadruples: the array numpy makes of them or its error. A total that
+    happens to be three times the count (a 4-tuple beside a pair) must not pass as triples."""
+    want = _numpys_verdict(polls)
+    try:
+        got = poll_array(polls)
+    except (ValueError, TypeError) as exc:
+        got = type(exc)
+    if isinstance(want, np.ndarray):
+        assert isinstance(got, np.ndarray) and np.array_equal(got, want)
+    else:
+        assert got is want
+
+
+def test_poll_array_refuses_a_quadruple_beside_a_pair():
+    assert _numpys_verdict([(1, 2, 3, 4), (5, 6)]) is ValueError
+    try:
+        got = poll_array([(1, 2, 3, 4), (5, 6)])
+    except ValueError:
+        return
+    raise AssertionError(f"poll_array took a 4-tuple and a pair as two polls: {got.tolist()}")
+
+
+def test_poll_array_takes_a_flat_triple_as_numpy_does():
+    assert np.array_equal(poll_array([1, 2, 3]), [[1.0, 2.0, 3.0]])
+
+
 class TupleFilled(CorrectedReckoning):
     """The corrected dead reckoning as before: the filled polls handed on as (int t, float dx,
     float dy) tuples (the times went through int)."""
