@@ -274,6 +274,12 @@ class RealClock(Clock):
             self._cond.notify()
         return handle
 
+    def on_scheduler_thread(self) -> bool:
+        """Whether the caller is this clock's scheduler thread (its callbacks run there; a port's
+        host-side calls may come from any other, e.g. a pty bridge's reader)."""
+        thread = self._thread
+        return thread is not None and thread is threading.current_thread()
+
     def close(self, timeout_ns: int = 5 * NS_PER_S) -> None:
         """Stop the scheduler; waits for a callback that is running to finish."""
         with self._cond:

@@ -87,6 +87,20 @@ def test_the_clock_thread_that_paces_replies_gets_a_1ns_timer_slack_and_no_other
     assert _timer_slack_ns(threading.get_native_id()) == before != FINE_SLACK_NS
 
 
+def test_a_reply_byte_handed_over_by_a_host_write_leaves_the_writing_threads_timer_slack(bridge):
+    # The bridge's reader thread makes the host's writes (endpoint.host_write, set_host): one
+    # that comes before the clock thread's wake-up for an arrived byte hands that byte to the
+    # bridge itself; the writer's thread is not the clock's and keeps its slack (rev15 review).
+    b, _trace = bridge
+    before = _timer_slack_ns(threading.get_native_id())
+    ep = b.endpoint
+    with ep.lock:  # the clock thread's wake-up for the arrival waits here
+        ep.line.device_write(ep.clock.now_ns(), bytes([0x05]))
+        time.sleep(0.005)  # the byte (one 8N2 frame, ~1.15 ms) has arrived
+        ep.host_write(b"")  # as the reader thread does: the arrived byte is handed over now
+    assert _timer_slack_ns(threading.get_native_id()) == before != FINE_SLACK_NS
+
+
 def test_19200_gets_no_valid_range_and_the_trace_says_why(bridge):
     # docs/devices/uart.md UART-PTY-1, UART-RX-3
     b, trace = bridge

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from emulators.buses.serial_line import HostInput
-from emulators.clock import Handle
+from emulators.clock import Handle, RealClock
 from emulators.ports.serial_port import SerialEndpoint
 from protocol.uart import LineConfig, LineConfigError
 
@@ -366,14 +366,18 @@ class PtyBridge:
             self.endpoint.host_write(data)
 
     def _to_host(self, t_ns: int, data: bytes) -> None:
-        """Called (from the clock thread, under the endpoint lock) when the host's UART has a byte.
+        """Called (under the endpoint lock; from the clock thread, or the reader thread when a host write
+        hands over a byte that arrived before the clock's wake-up for it) when the host's UART has a byte.
 
         Pacing on the frame: each byte goes into the pty at its own scheduled time, ``t_ns``
         (when the host's UART has it) + `PACE_LEAD_NS`, never sooner than one device frame
         after the previous byte's scheduled time. Writes are anchored to the schedule, not to when the previous
         write actually happened, so one late wake-up does not push every later byte late.
         """
-        if self._slack_thread != threading.get_ident():  # the clock's thread: its wake-ups pace the bytes
+        clock = self.endpoint.clock
+        if self._slack_thread != threading.get_ident() and isinstance(clock, RealClock) and clock.on_scheduler_thread():
+            # the clock's thread only: its wake-ups pace the bytes; a byte handed over by a host
+            # write (the reader thread, `_run`) leaves that thread's slack as it was (rev15)
             self._slack_thread = threading.get_ident()
             fine_timer_slack()
         step = self.endpoint.device_line.byte_ns
