@@ -97,7 +97,9 @@ def test_a_reply_byte_handed_over_by_a_host_write_leaves_the_writing_threads_tim
     with ep.lock:  # the clock thread's wake-up for the arrival waits here
         ep.line.device_write(ep.clock.now_ns(), bytes([0x05]))
         time.sleep(0.005)  # the byte (one 8N2 frame, ~1.15 ms) has arrived
+        scheduled = b._last_target
         ep.host_write(b"")  # as the reader thread does: the arrived byte is handed over now
+        assert b._last_target > scheduled  # handed to the bridge on this thread, not the clock's
     assert _timer_slack_ns(threading.get_native_id()) == before != FINE_SLACK_NS
 
 
