@@ -97,6 +97,24 @@ def test_serial_send_back_leaves_after_the_fixed_65ms_window_through_the_pyseria
     assert abs(value - 250) <= 2
 
 
+@pytest.mark.parametrize("inter_byte_timeout", [None, 0.0005, 0.1])
+def test_inter_byte_timeout_does_not_end_a_read_early_as_with_pyserial_on_linux(inter_byte_timeout):
+    """pyserial on POSIX opens the port O_NONBLOCK and times reads with select; its
+    inter_byte_timeout only sets VMIN/VTIME, which a non-blocking read ignores. So a read(4)
+    of a 2-byte reply whose bytes are a frame (1.146 ms) apart returns the 2 bytes at the
+    whole timeout, not 0.5 or 100 ms after the last byte: the sonarhil:// port does the same."""
+    clock, trace, rig = _rig(250.0)
+    port = serial.serial_for_url(
+        "sonarhil://srf02-test", baudrate=9600, bytesize=8, parity="N", stopbits=2, timeout=0.2
+    )
+    port.inter_byte_timeout = inter_byte_timeout
+    port.write(bytes([0, 0x54]))
+    t0 = clock.now_ns()
+    reply = port.read(4)
+    assert len(reply) == 2 and abs(int.from_bytes(reply, "big") - 250) <= 2
+    assert clock.now_ns() == t0 + 200 * MS
+
+
 def test_bench_i2c_mode_builds_only_the_i2c_ranger_and_its_busy_policy(tmp_path):
     """SRF02 wired for I2C mode is not on a serial bus: `[srf02] mode = "i2c"` builds only
     the I2C ranger. `i2c_busy` picks the policy while ranging: "nak" (default: the part
