@@ -133,6 +133,14 @@ def test_the_replay_process_imports_no_emulation(recorded, tmp_path):
     mutant = _mutant(tape_dir, tmp_path / "tape", _drop_an_xfer)
     cmd[2] = str(mutant)
     assert subprocess.run([*cmd, "--verify"], check=False, capture_output=True).returncode == 1
+    # the same replay in a process that has an emulator module loaded: refused, the module named
+    cmd[2] = str(tape_dir)
+    preload = (
+        "import os, runpy, sys; import emulators.clock; sys.argv = sys.argv[1:]; "
+        "sys.path.insert(0, os.path.dirname(sys.argv[0])); runpy.run_path(sys.argv[0], run_name='__main__')"
+    )
+    loaded = subprocess.run([sys.executable, "-c", preload, *cmd[1:]], check=False, capture_output=True, text=True)
+    assert loaded.returncode == 1 and "emulators.clock" in loaded.stderr
 
 
 values = st.recursive(
