@@ -88,14 +88,21 @@ class MoveData:
     polls: list[tuple[int, int, int]] = field(default_factory=list)
     compass: list[tuple[int, float]] = field(default_factory=list)
     overflows: int = 0
-    min_squal: int = 255
-    low_squal_polls: int = 0  # polls whose SQUAL was under LOW_SQUAL: the sensor may not track
     kind: str = "move"  # "move" (stop to stop) or "turn" (in place)
     label: str = ""  # a turn's purpose, e.g. the calibration point "N"
     end_bearing_deg: float | None = None  # a turn: the bearing read once it has settled
     squals: list[int] = field(
         default_factory=list
     )  # SQUAL of each poll (the corrected localization distrusts low ones)
+
+    @property
+    def min_squal(self) -> int:
+        return min(self.squals, default=255)
+
+    @property
+    def low_squal_polls(self) -> int:
+        """Polls whose SQUAL was under LOW_SQUAL: the sensor may not track."""
+        return sum(s < LOW_SQUAL for s in self.squals)
 
 
 class Acquisition:
@@ -207,8 +214,8 @@ class Acquisition:
     def _track(self, start: Callable[[int], int], tail_ns: int, data: MoveData) -> MoveData:
         """Poll the mouse every ``mouse_poll_ns`` (the compass and the keep-alive at their own
         periods) until ``tail_ns`` after the motion ends. The loop runs 35 k times in a default
-        run, so what it reads each poll is looked up once; the counters live in locals and are
-        stored back however the loop ends (an interrupted tour keeps what it tracked)."""
+        run, so what it reads each poll is looked up once; what it gathers goes straight into
+        ``data`` (an interrupted tour keeps what it tracked)."""
         cfg = self.config
         now_ns, sleep_ns = self.clock.now_ns, self.clock.sleep_ns
         burst = self.mouse.burst
@@ -221,33 +228,24 @@ class Acquisition:
         next_alive = t0 + alive_ns
         last = end + tail_ns
         add_poll, add_squal = data.polls.append, data.squals.append
-        overflows, min_squal, low_polls = data.overflows, data.min_squal, data.low_squal_polls
         tick = t0
-        try:
-            while True:
-                tick += poll_ns
-                now = now_ns()
-                if tick > now:
-                    sleep_ns(tick - now)
-                dx, dy, squal, ovf = burst()
-                now = now_ns()
-                add_poll((now, int(dx), int(dy)))
-                squal = int(squal)
-                if ovf:
-                    overflows += 1
-                if squal < min_squal:
-                    min_squal = squal
-                if squal < LOW_SQUAL:
-                    low_polls += 1
-                add_squal(squal)
-                if now >= next_compass:
-                    data.compass.append((now, float(self.compass.bearing_deg())))
-                    next_compass += compass_ns
-                if now >= next_alive and self.axis is not None:
-                    self.axis.keepalive()
-                    next_alive += alive_ns
-                if now > last:
-                    break
-        finally:
-            data.overflows, data.min_squal, data.low_squal_polls = overflows, min_squal, low_polls
+        while True:
+            tick += poll_ns
+            now = now_ns()
+            if tick > now:
+                sleep_ns(tick - now)
+            dx, dy, squal, ovf = burst()
+            now = now_ns()
+            add_poll((now, int(dx), int(dy)))
+            add_squal(int(squal))
+            if ovf:
+                data.overflows += 1
+            if now >= next_compass:
+                data.compass.append((now, float(self.compass.bearing_deg())))
+                next_compass += compass_ns
+            if now >= next_alive and self.axis is not None:
+                self.axis.keepalive()
+                next_alive += alive_ns
+            if now > last:
+                break
         return data
