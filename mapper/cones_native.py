@@ -105,7 +105,6 @@ void sonarhil_cones(float *logodds, int64_t n, double cell, double ox, double oy
 }
 """
 FLAGS = ("-O2", "-std=c11", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC", "-Wall", "-Wextra", "-Werror")
-NPAR = 9
 
 _lib: ctypes.CDLL | None = None
 _tried = False
