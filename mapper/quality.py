@@ -317,27 +317,24 @@ def shoebox_map(canvas: Canvas, seg: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return occupied, free
 
 
-TRUTH_ONLY = ("empty", "all_free", "shoebox")  # baselines that depend on the truth alone, not on stops_xy
-
-
 def baselines(qt: QualityTruth, stops_xy: Sequence[tuple[float, float]]) -> dict[str, dict[str, Any]]:
     """The same score for trivial maps: sensorless ``empty`` (all unknown), ``all_free``,
     ``stop_discs`` (free within DISC_CM of each stop: the robot's positions and nothing the
     sonar saw) and ``shoebox`` (handed the truth's outer walls, inside free; a reference).
-    The ``TRUTH_ONLY`` ones are scored once per truth (kept in ``qt.truth_only``; a run's two
-    blocks get copies): only ``stop_discs`` depends on the poses (issue 14)."""
+    All but ``stop_discs`` depend on the truth alone: they are scored once per truth (kept in
+    ``qt.truth_only``; a run's two blocks get copies); only ``stop_discs`` depends on the poses
+    (issue 14)."""
     canvas = qt.canvas
+    none = np.zeros(canvas.shape, dtype=bool)
     if not qt.truth_only:
-        none = np.zeros(canvas.shape, dtype=bool)
         fixed = {
             "empty": (none, none),
             "all_free": (none, np.ones(canvas.shape, dtype=bool)),
             "shoebox": shoebox_map(canvas, qt.seg),
         }
         qt.truth_only.update({name: quality(qt, occ, free) for name, (occ, free) in fixed.items()})
-    none = np.zeros(canvas.shape, dtype=bool)
     discs = quality(qt, none, disc_map(canvas, stops_xy, DISC_CM))
-    kept = {name: copy.deepcopy(qt.truth_only[name]) for name in TRUTH_ONLY}
+    kept = copy.deepcopy(qt.truth_only)
     return {"empty": kept["empty"], "all_free": kept["all_free"], "stop_discs": discs, "shoebox": kept["shoebox"]}
 
 
