@@ -145,7 +145,7 @@ class SerialEndpoint:
 
     def _catch_up(self) -> None:
         """Hand over the arrivals a wake-up at each (stop sample + 1) would have delivered by now."""
-        if self._virtual and self._host_sink is None and self.line.fast:  # lazy
+        if self.lazy:
             arrived = self.line.take_host_before(self.clock.now_ns())
             if arrived:
                 self._deliver_all(arrived)
@@ -157,9 +157,8 @@ class SerialEndpoint:
         end; a lazy arrival), that wake-up has run before the action (which then polls to
         ``now + 1`` as it did) when the host got to ``now`` by running the clock, or acts in a
         callback scheduled after that wake-up was armed (`VirtualClock.running_as_of`)."""
-        lazy = self._virtual and self._host_sink is None and self.line.fast
         horizon = now
-        if isinstance(self.clock, VirtualClock) and self._left_out_at(now, lazy):
+        if isinstance(self.clock, VirtualClock) and self._left_out_at(now, self.lazy):
             running = self.clock.running_as_of()
             armed = self._skipped_as_of(now)
             if running is None or (armed is not None and armed < running):
@@ -288,7 +287,7 @@ class SerialEndpoint:
         count too, even when lazy; ``ends``: the frames' ends too, which the fast line skips)."""
         if self.closed:
             return
-        lazy = self._virtual and self._host_sink is None and self.line.fast and not arrivals
+        lazy = self.lazy and not arrivals
         line_at = self.line.next_deadline(not lazy)
         if ends and (end := self.line.next_wire_event_ns()) is not None and (line_at is None or end < line_at):
             line_at = end
