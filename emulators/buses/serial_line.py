@@ -44,16 +44,6 @@ except ImportError:  # pragma: no cover
 SRF02_LINE = LineConfig(9600, 8, "N", 2)
 TIC_LINE = LineConfig(9600, 8, "N", 1)
 
-_TIMING: dict[LineConfig, tuple[int, int, int]] = {}
-
-
-def _timing(config: LineConfig) -> tuple[int, int, int]:
-    """(byte_ns, stop_sample_ns, mask) of ``config``: `LineConfig` computes them per call."""
-    t = _TIMING.get(config)
-    if t is None:
-        t = _TIMING[config] = (config.byte_ns, config.stop_sample_ns, config.mask)
-    return t
-
 
 @dataclass(frozen=True)
 class HostInput:
@@ -140,7 +130,7 @@ class TxLine:
         that collides turns every fast frame into a bit-level one (`to_exact`)."""
         if start_ns < self._committed:
             raise ValueError(f"frame at {start_ns} starts before committed time {self._committed}")
-        byte_ns, stop_ns, mask = _timing(config)
+        byte_ns, stop_ns, mask = config.byte_ns, config.stop_sample_ns, config.mask
         end = start_ns + byte_ns
         tr = None if fast else encode([value], config, start_ns)
         frame = _Frame(start_ns, end, tr, driver, value, start_ns + stop_ns, value & mask)
@@ -157,7 +147,7 @@ class TxLine:
         driver alone on the line (no collision possible); returns the frames' starts."""
         if start_ns < self._committed:
             raise ValueError(f"frame at {start_ns} starts before committed time {self._committed}")
-        byte_ns, stop_ns, mask = _timing(config)
+        byte_ns, stop_ns, mask = config.byte_ns, config.stop_sample_ns, config.mask
         starts = [start_ns + i * byte_ns for i in range(len(data))]
         self.frames += [_Frame(t, t + byte_ns, None, driver, v, t + stop_ns, v & mask) for t, v in zip(starts, data)]
         self.fast_frames += len(data)
@@ -397,7 +387,7 @@ class SerialLine:
             starts = self.tx.add_fast_run(driver, data, self.device, t)
             self._emit(starts[0], "serial", dir="dev>host", data=bytes(data), src=driver)
             return starts
-        byte_ns = _timing(self.device)[0]
+        byte_ns = self.device.byte_ns
         for value in data:
             clash = self.tx.add(driver, value, self.device, t, fast=fast)
             if clash and fast:
