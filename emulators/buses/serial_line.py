@@ -337,16 +337,11 @@ class SerialLine:
         self._host_free = start + round(len(data) * self.host.frame_bits * self.host.bit_ns)
         return self._host_free
 
-    def skipped_between_ns(self, after_ns: int, before_ns: int) -> int | None:
-        """The bit-level line's last wake-up strictly between the two instants for the frames
-        now on the wire (a stop sample + 1 or a frame's end, `TxLine.next_commit_ns`), which the
-        fast path may not schedule; None: none."""
-        return max(self.wakeups_between_ns(after_ns, before_ns), default=None)
-
     def wakeups_between_ns(self, after_ns: int, before_ns: int) -> list[int]:
-        """Every such wake-up of the bit-level line strictly between the two instants (a frame
-        handed over already has only its end left: the poll that handed it over passed its
-        arrival)."""
+        """The bit-level line's wake-ups strictly between the two instants for the frames now on
+        the wire (a stop sample + 1 or a frame's end, `TxLine.next_commit_ns`), which the fast
+        path may not schedule (a frame handed over already has only its end left: the poll that
+        handed it over passed its arrival)."""
         frames = self.tx.frames
         if not frames:
             return []
