@@ -538,9 +538,7 @@ class ADNS3080:
         if ovf:  # what overflowed the buffers since the last report: gone for good
             self._notes.append(Note(t_ns, "truth", {"adns_overflow_lost": list(self.lost)}))
             self._ovf, self.lost = [False, False], [0, 0]
-        x, y = math.floor(owed[0]), math.floor(owed[1])
-        x = -128 if x < -128 else (127 if x > 127 else x)  # _clamp8, inline: once a poll
-        y = -128 if y < -128 else (127 if y > 127 else y)
+        x, y = _clamp8(math.floor(owed[0])), _clamp8(math.floor(owed[1]))
         owed[0] -= x
         owed[1] -= y
         latched[0], latched[1] = x, y
