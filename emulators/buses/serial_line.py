@@ -475,7 +475,7 @@ class SerialLine:
         if self.fast and self._dev_rx_busy:
             self._dev_rx_busy = self._dev_rx.pending()
         for item in received:
-            if self._same and not (item.framing_error or item.parity_error or item.is_break):  # item.ok
+            if item.ok and self._same:
                 to_device.append(item)
                 continue
             why = self._why(item, self.host, self.device)
