@@ -16,15 +16,12 @@ from __future__ import annotations
 
 import pytest
 
+from fast_vs_exact import run_program
 from sonarhil.testing import VirtualRig
 
 
 def _events(monkeypatch: pytest.MonkeyPatch, exact: bool, tic_first: bool) -> list:
-    if exact:
-        monkeypatch.setenv("SONARHIL_EXACT", "1")
-    else:
-        monkeypatch.delenv("SONARHIL_EXACT", raising=False)
-    with VirtualRig() as rig:
+    def program(rig: VirtualRig) -> None:
         srf02 = rig.serial("srf02", stopbits=1)
         tic = rig.serial("tic", timeout=0)
         tic.write(bytes([0xA1, 0x00, 0x0F]))  # get variables: 15 bytes back (TIC-CMD-1)
@@ -33,7 +30,8 @@ def _events(monkeypatch: pytest.MonkeyPatch, exact: bool, tic_first: bool) -> li
         for port, data in writes if tic_first else writes[::-1]:
             port.write(data)
         rig.clock.sleep_ns(40_000_000)
-        return rig.events
+
+    return run_program(monkeypatch, exact, program)[1]
 
 
 @pytest.mark.parametrize("tic_first", [True, False], ids=["tic-first", "srf02-first"])
