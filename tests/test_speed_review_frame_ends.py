@@ -38,7 +38,6 @@ does the same):
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from typing import Any
 
@@ -47,7 +46,6 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from emulators.buses.serial_line import SRF02_LINE, TIC_LINE
-from emulators.fastpath import EXACT_ENV
 from examples_budget import examples
 from fast_vs_exact import run_program as _run
 from sonarhil.testing import VirtualRig
@@ -346,16 +344,9 @@ def _program(ops: list) -> Callable[[VirtualRig], list]:
 
 
 def _on(program: Callable[[VirtualRig], Any], exact: bool) -> tuple[Any, list]:
-    old = os.environ.pop(EXACT_ENV, None)
-    try:
-        if exact:
-            os.environ[EXACT_ENV] = "1"
-        with VirtualRig() as rig:
-            return program(rig), rig.events
-    finally:
-        os.environ.pop(EXACT_ENV, None)
-        if old is not None:
-            os.environ[EXACT_ENV] = old
+    """`run_program` under @given (no function-scoped monkeypatch): the environment restored after."""
+    with pytest.MonkeyPatch.context() as mp:
+        return _run(mp, exact, program)
 
 
 @settings(max_examples=examples(80), deadline=None)
