@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -46,6 +45,7 @@ from typing import Any
 BENCH = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCH))
 
+from bench_speed import timed  # noqa: E402
 from ceiling_tape import CALL, fast_objects, load_streams  # noqa: E402
 
 IMPORTS_ONLY = (
@@ -66,16 +66,6 @@ PARTS = [  # (label, phase key); the phases are the replay's perf_counter/proces
     ("outputs (map.npz, map.png, report.json)", "outputs"),
     ("exit (interpreter teardown)", "exit"),
 ]
-
-
-def timed(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, float, float]:
-    """(wall s, child CPU s, spawn perf_counter, exit perf_counter) of one whole process."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
-    t1 = time.perf_counter()
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return t1 - t0, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), t0, t1
 
 
 def same_outputs(a: Path, b: Path) -> str | None:

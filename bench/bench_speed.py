@@ -60,20 +60,21 @@ PHASES = [
 ]
 
 
+def timed(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, float, float]:
+    """(wall s, child CPU s, spawn perf_counter, exit perf_counter) of one whole process (also
+    bench/bench_ceiling.py's)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
+    t1 = time.perf_counter()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return t1 - t0, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), t0, t1
+
+
 def run_once(out: Path, exact: bool) -> tuple[float, float, float]:
     """(wall s, child CPU s, simulated s) of one whole `sonarhil run` process."""
     env = dict(os.environ, SONARHIL_EXACT="1" if exact else "0")
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run(
-        [sys.executable, "-m", "sonarhil", "run", "--out", str(out), "--no-progress"],
-        check=True,
-        env=env,
-        stdout=subprocess.DEVNULL,
-    )
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    wall, cpu, _, _ = timed([sys.executable, "-m", "sonarhil", "run", "--out", str(out), "--no-progress"], env)
     sim = json.loads((out / "report.json").read_text())["time"]["sim_s"]
     return wall, cpu, sim
 
