@@ -26,11 +26,11 @@ from emulators.clock import VirtualClock
 from emulators.devices.adns3080 import ADNS3080, ADNS3080Config
 from emulators.ports.spidev import VirtualSpiDev
 from emulators.trace import Trace
-from emulators.world.floor import WorldMotion
 from emulators.world.scenario import FloorPatch, MouseMount, load_scenario
 from emulators.world.world import World
 from mapper.drivers.adns3080 import ADNS3080Driver
 from protocol import adns3080 as P
+from test_speed_floor import _sources, mounts  # the floor's fast/exact sources and mount strategy
 from tests.examples_budget import examples
 
 SCENARIO = load_scenario("arena")
@@ -47,11 +47,10 @@ def _world(patches: list[tuple[float, float, float, float, int]], turn_deg: floa
 
 def _pair(world: World, mount: MouseMount, config: ADNS3080Config) -> tuple[ADNS3080, ADNS3080]:
     """(exact, fast) models over the same drive."""
-    exact_src = WorldMotion(world.drive, world.floor, mount)
-    exact_src._timeline = None  # what SONARHIL_EXACT=1 builds (tests/test_speed_floor.py)
+    exact_src, fast_src = _sources(world, mount)  # the exact floor is what SONARHIL_EXACT=1 builds
     exact = ADNS3080(exact_src, config=config)
     exact.fast = False
-    fast = ADNS3080(WorldMotion(world.drive, world.floor, mount), config=config)
+    fast = ADNS3080(fast_src, config=config)
     assert fast.fast and fast.source._timeline is not None  # type: ignore[attr-defined]
     return exact, fast
 
@@ -65,12 +64,6 @@ patches = st.lists(
         st.sampled_from([0, 5, 9, 10, 11, 60, 255]),  # around the default min_squal (10)
     ),
     max_size=4,
-)
-mounts = st.builds(
-    MouseMount,
-    st.floats(-30, 30, allow_nan=False),
-    st.floats(-30, 30, allow_nan=False),
-    st.sampled_from([0.0, 90.0, -90.0, 180.0, 33.3]),
 )
 # a gap either side of every timing rule's minimum, or anything
 gaps = st.one_of(
